@@ -1,0 +1,27 @@
+//! Solving the human skeleton over seeded synthetic captures of 1k, 10k and 100k frames
+//! (noise 1 mm / 0.5°). Run with `cargo bench --bench solve`; the target is 10k
+//! frames in ≤ 100 ms on one core, growing linearly.
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use kinsynth::generate::{GenerateOptions, generate};
+use kinsynth::synth::{SolveOptions, solve};
+use kinsynth::topology::Topology;
+use std::time::Duration;
+
+fn bench_solve(c: &mut Criterion) {
+    let topo = Topology::human();
+    let mut group = c.benchmark_group("solve_human");
+    group.sample_size(10).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(1));
+    for frames in [1_000usize, 10_000, 100_000] {
+        let g =
+            generate(&topo, &GenerateOptions { frames, noise_mm: 1.0, noise_deg: 0.5, seed: 11, ..Default::default() });
+        group.throughput(Throughput::Elements(frames as u64));
+        group.bench_with_input(BenchmarkId::from_parameter(frames), &g.capture, |b, capture| {
+            b.iter(|| solve(capture, &topo, &SolveOptions::default()).expect("solvable"))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_solve);
+criterion_main!(benches);

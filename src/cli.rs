@@ -1,0 +1,125 @@
+//! The command line (clap derive); the `///` comments are the help text.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// Kinematic synthesis of animated skeletons from captured rigid-body motion.
+#[derive(Debug, Parser)]
+#[command(name = "kinsynth", version, about)]
+pub struct Cli {
+    /// Print nothing but errors.
+    #[arg(long, global = true)]
+    pub quiet: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Synthesize the kinematic skeleton of a capture and write the report, glTF and BVH.
+    Solve(SolveArgs),
+    /// Write a synthetic capture of a known skeleton (and, with --truth, that skeleton).
+    Generate(GenerateArgs),
+    /// Compare a skeleton report with a truth file from `generate`.
+    Evaluate(EvaluateArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BvhUnits {
+    M,
+    Cm,
+}
+
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// The capture: a pose file (.json).
+    pub input: PathBuf,
+    /// The joint tree: human, human-pelvis or a topology file [default: human].
+    #[arg(long)]
+    pub topology: Option<String>,
+    /// Folder for skeleton.json, animation.glb and animation.bvh (created if missing).
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Write the JSON skeleton report here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Write a binary glTF (.glb) here.
+    #[arg(long)]
+    pub glb: Option<PathBuf>,
+    /// Write a glTF (.gltf with a .bin beside it) here.
+    #[arg(long)]
+    pub gltf: Option<PathBuf>,
+    /// Write a BVH here.
+    #[arg(long)]
+    pub bvh: Option<PathBuf>,
+    /// Units of the BVH's offsets and positions.
+    #[arg(long, value_enum, default_value = "m")]
+    pub bvh_units: BvhUnits,
+    /// The frame that is the rest pose and the zero of all angles.
+    #[arg(long, default_value_t = 0)]
+    pub reference_frame: usize,
+    /// Leave the skinned mesh out of the glTF.
+    #[arg(long)]
+    pub no_mesh: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Write the pose file here.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the true skeleton as a skeleton report here.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Number of frames.
+    #[arg(long, default_value_t = 300)]
+    pub frames: usize,
+    /// Frames per second.
+    #[arg(long, default_value_t = 60.0)]
+    pub fps: f64,
+    /// Random seed: the same seed gives the same subject, motion and noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Translation noise σ per axis, in millimetres.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise_mm: f64,
+    /// Rotation noise σ per axis, in degrees.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise_deg: f64,
+    /// Share of segment samples made into outliers (displaced 3–10 cm, turned 10–30°).
+    #[arg(long, default_value_t = 0.0)]
+    pub outliers: f64,
+    /// Number of gaps (5–30 frames of one segment left unmeasured).
+    #[arg(long, default_value_t = 0)]
+    pub gaps: usize,
+    /// Limit every joint's motion to this many degrees from rest (per axis).
+    #[arg(long)]
+    pub range_deg: Option<f64>,
+    /// The joint tree: human, human-pelvis or a topology file.
+    #[arg(long, default_value = "human")]
+    pub topology: String,
+}
+
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// The truth file written by `generate --truth`.
+    #[arg(long)]
+    pub truth: PathBuf,
+    /// The skeleton report written by `solve`.
+    #[arg(long)]
+    pub report: PathBuf,
+    /// Print the comparison as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+}

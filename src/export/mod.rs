@@ -1,0 +1,63 @@
+//! Writers of kinsynth's outputs. Every file of a run is first written beside its final name
+//! and renamed into place only once all of them are complete, so a failed run leaves nothing
+//! that looks like a result.
+
+pub mod report;
+
+use crate::error::{Error, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Output files being written: each lives under a temporary name until [`Staged::commit`].
+/// Dropping a `Staged` without committing removes the temporary files.
+#[derive(Default)]
+pub struct Staged {
+    files: Vec<(PathBuf, PathBuf)>,
+}
+
+impl Staged {
+    pub fn new() -> Self {
+        Staged::default()
+    }
+
+    /// Writes `path`'s content to a temporary file in the same folder.
+    pub fn write(&mut self, path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let tmp = dir.join(format!(".{name}.kinsynth-{}.tmp", std::process::id()));
+        let err = |source| Error::Write { path: path.to_owned(), source };
+        let file = File::create(&tmp).map_err(err)?;
+        self.files.push((tmp.clone(), path.to_owned()));
+        let mut w = BufWriter::new(file);
+        fill(&mut w).map_err(err)?;
+        w.flush().map_err(err)?;
+        w.into_inner().map_err(|e| err(e.into_error()))?.sync_all().map_err(err)?;
+        Ok(())
+    }
+
+    /// Moves every staged file to its final name.
+    pub fn commit(mut self) -> Result<()> {
+        let files = std::mem::take(&mut self.files);
+        for (i, (tmp, path)) in files.iter().enumerate() {
+            if let Err(source) = std::fs::rename(tmp, path) {
+                for (t, _) in &files[i..] {
+                    let _ = std::fs::remove_file(t);
+                }
+                return Err(Error::Write { path: path.clone(), source });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        for (tmp, _) in &self.files {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}

@@ -1,0 +1,353 @@
+//! Synthetic captures of a known skeleton: the ground truth for tests and benchmarks.
+//!
+//! The subject has random proportions and joint axes (from the seed), walks a curved path
+//! while turning and bobbing, and moves every joint through a smooth range of motion. Each
+//! segment is "measured" by a frame offset from its joints as a marker cluster is, with
+//! Gaussian noise, optional outliers (glitches) and optional gaps.
+
+use crate::capture::{Capture, SegmentTrack};
+use crate::skeleton::{JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint};
+use crate::topology::{JointType, Topology};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal, StandardNormal};
+use std::f64::consts::{PI, TAU};
+use std::path::PathBuf;
+
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct GenerateOptions {
+    pub frames: usize,
+    pub fps: f64,
+    pub seed: u64,
+    /// Translation noise σ per axis, in millimetres.
+    pub noise_mm: f64,
+    /// Rotation noise σ per axis, in degrees.
+    pub noise_deg: f64,
+    /// The share of segment samples displaced by 3–10 cm and turned by 10–30°.
+    pub outliers: f64,
+    /// How many gaps (5–30 frames of one segment missing).
+    pub gaps: usize,
+    /// When set, every joint moves at most this many degrees from its rest pose per axis.
+    pub range_deg: Option<f64>,
+}
+
+impl Default for GenerateOptions {
+    fn default() -> Self {
+        GenerateOptions {
+            frames: 300,
+            fps: 60.0,
+            seed: 1,
+            noise_mm: 0.0,
+            noise_deg: 0.0,
+            outliers: 0.0,
+            gaps: 0,
+            range_deg: None,
+        }
+    }
+}
+
+/// A generated capture and the true skeleton behind it.
+pub struct Generated {
+    pub capture: Capture,
+    pub truth: Skeleton,
+}
+
+/// The rest-pose layout of one joint: its point in world at rest, its axis (revolute), and its
+/// range of motion (degrees).
+struct JointLayout {
+    point: Vector3<f64>,
+    axis: Vector3<f64>,
+    /// Revolute: (lowest, highest) angle; spherical: amplitude per axis.
+    range: (f64, f64),
+}
+
+fn unit_random(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal));
+        if let Some(u) = v.try_normalize(1e-6) {
+            return u;
+        }
+    }
+}
+
+/// `axis` turned by a random angle of up to `max_deg` degrees.
+fn tilt(rng: &mut ChaCha8Rng, axis: Vector3<f64>, max_deg: f64) -> Vector3<f64> {
+    let perp = unit_random(rng).cross(&axis).normalize();
+    let angle = rng.random_range(0.0..max_deg).to_radians();
+    UnitQuaternion::from_axis_angle(&Unit::new_normalize(perp), angle) * axis
+}
+
+/// Rest layout of the human topologies (Y up, facing +Z, left is +X), scaled at random.
+fn human_layout(topo: &Topology, rng: &mut ChaCha8Rng) -> Option<(Vec<JointLayout>, Vec<Vector3<f64>>)> {
+    let body = rng.random_range(0.9..1.1);
+    let mut s = || body * rng.random_range(0.92..1.08);
+    let (neck, head_top) = (0.20 * s(), 0.22 * s());
+    let (sh_x, sh_y) = (0.17 * s(), 0.15 * s());
+    let (upper, fore, hand) = (0.29 * s(), 0.26 * s(), 0.09 * s());
+    let (hip_x, hip_y) = (0.09 * s(), -0.48 * s());
+    let (thigh, shank, foot) = (0.43 * s(), 0.42 * s(), 0.15 * s());
+    let spine = -0.26 * s();
+    let mut joints = Vec::new();
+    let mut ends = vec![Vector3::zeros(); topo.segments.len()];
+    for tj in &topo.joints {
+        let side = if tj.name.starts_with("right_") { -1.0 } else { 1.0 };
+        let limb = tj.name.trim_start_matches("left_").trim_start_matches("right_");
+        let x = Vector3::x();
+        let (point, axis, range) = match limb {
+            "spine" => (Vector3::new(0.0, spine, 0.0), x, (0.0, 25.0)),
+            "neck" => (Vector3::new(0.0, neck, 0.0), x, (0.0, 35.0)),
+            "shoulder" => (Vector3::new(side * sh_x, sh_y, 0.0), x, (0.0, 55.0)),
+            "elbow" => (Vector3::new(side * (sh_x + 0.02), sh_y - upper, 0.0), tilt(rng, x, 10.0), (5.0, 130.0)),
+            "wrist" => {
+                let axis = tilt(rng, UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4 * side) * x, 12.0);
+                (Vector3::new(side * (sh_x + 0.03), sh_y - upper - fore, 0.01), axis, (-50.0, 50.0))
+            }
+            "hip" => (Vector3::new(side * hip_x, hip_y, 0.0), x, (0.0, 45.0)),
+            "knee" => (Vector3::new(side * hip_x, hip_y - thigh, 0.0), tilt(rng, x, 8.0), (0.0, 110.0)),
+            "ankle" => (Vector3::new(side * hip_x, hip_y - thigh - shank, -0.01), tilt(rng, x, 10.0), (-30.0, 30.0)),
+            _ => return None,
+        };
+        joints.push(JointLayout {
+            point,
+            axis: if side < 0.0 { Vector3::new(axis.x, -axis.y, -axis.z) } else { axis },
+            range,
+        });
+    }
+    for (i, name) in topo.segments.iter().enumerate() {
+        let side = if name.starts_with("right_") { -1.0 } else { 1.0 };
+        let j = topo.parent_joint[i];
+        ends[i] = match name.trim_start_matches("left_").trim_start_matches("right_") {
+            "head" => Vector3::new(0.0, neck + head_top, 0.02),
+            "hand" => joints[j?].point + Vector3::new(side * 0.005, -hand, 0.0),
+            "foot" => joints[j?].point + Vector3::new(0.0, -0.05, foot),
+            _ => Vector3::zeros(),
+        };
+    }
+    Some((joints, ends))
+}
+
+/// A random tree layout for a topology file: each joint 15–35 cm from the one before it.
+fn random_layout(topo: &Topology, rng: &mut ChaCha8Rng) -> (Vec<JointLayout>, Vec<Vector3<f64>>) {
+    let mut joints: Vec<JointLayout> = Vec::new();
+    for (j, tj) in topo.joints.iter().enumerate() {
+        let base = topo.previous_joint(j).map(|p| joints[p].point).unwrap_or_else(Vector3::zeros);
+        let point = base + unit_random(rng) * rng.random_range(0.15..0.35);
+        let range = match tj.kind {
+            JointType::Spherical => (0.0, 40.0),
+            JointType::Revolute => (-45.0, 45.0),
+        };
+        joints.push(JointLayout { point, axis: unit_random(rng), range });
+    }
+    let mut ends = vec![Vector3::zeros(); topo.segments.len()];
+    for (s, end) in ends.iter_mut().enumerate() {
+        if let Some(j) = topo.parent_joint[s] {
+            *end = joints[j].point + unit_random(rng) * rng.random_range(0.1..0.2);
+        }
+    }
+    (joints, ends)
+}
+
+/// A smooth random signal in [−1, 1]: three sinusoids of 0.1–0.6 Hz.
+struct Wave {
+    parts: [(f64, f64, f64); 3],
+}
+
+impl Wave {
+    fn new(rng: &mut ChaCha8Rng) -> Wave {
+        let mut parts = [(0.0, 0.0, 0.0); 3];
+        let mut total = 0.0;
+        for p in &mut parts {
+            *p = (rng.random_range(0.3..1.0), rng.random_range(0.1..0.6), rng.random_range(0.0..TAU));
+            total += p.0;
+        }
+        for p in &mut parts {
+            p.0 /= total;
+        }
+        Wave { parts }
+    }
+    fn at(&self, t: f64) -> f64 {
+        self.parts.iter().map(|(a, f, ph)| a * (TAU * f * t + ph).sin()).sum()
+    }
+}
+
+/// Generates a capture of `topo` and its truth.
+pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let (layout, ends) = human_layout(topo, &mut rng).unwrap_or_else(|| random_layout(topo, &mut rng));
+    let ns = topo.segments.len();
+    let nj = topo.joints.len();
+
+    // Measured frames: a random orientation, the origin near the middle of the segment and
+    // 3–6 cm off the line between its joints, as a marker cluster on the skin.
+    let mut rest: Vec<Isometry3<f64>> = Vec::with_capacity(ns);
+    for s in 0..ns {
+        let start = topo.parent_joint[s].map(|j| layout[j].point).unwrap_or_else(Vector3::zeros);
+        let next: Vec<Vector3<f64>> = topo.child_joints[s].iter().map(|&j| layout[j].point).collect();
+        let end = if next.is_empty() { ends[s] } else { next.iter().sum::<Vector3<f64>>() / next.len() as f64 };
+        let mid = if topo.parent_joint[s].is_some() { 0.5 * (start + end) } else { start };
+        let offset = unit_random(&mut rng) * rng.random_range(0.03..0.06);
+        let rot =
+            UnitQuaternion::from_axis_angle(&Unit::new_normalize(unit_random(&mut rng)), rng.random_range(0.0..PI));
+        rest.push(Isometry3::from_parts(Translation3::from(mid + offset), rot));
+    }
+    // True joint geometry in the segments' frames.
+    let mut geometry: Vec<(JointKind, Vector3<f64>, Vector3<f64>)> = Vec::with_capacity(nj);
+    for (j, tj) in topo.joints.iter().enumerate() {
+        let (p, c) = (&rest[tj.parent], &rest[tj.child]);
+        let point = Point3::from(layout[j].point);
+        let mut u = (p.inverse() * point).coords;
+        let mut v = (c.inverse() * point).coords;
+        let kind = match tj.kind {
+            JointType::Spherical => JointKind::Spherical,
+            JointType::Revolute => {
+                let a_p = p.rotation.inverse() * layout[j].axis;
+                let a_c = c.rotation.inverse() * layout[j].axis;
+                // SPEC: the point on the axis nearest the previous joint's point.
+                let prev = topo.previous_joint(j).map(|q| geometry[q].2).unwrap_or_else(Vector3::zeros);
+                let shift = a_p.dot(&(prev - u));
+                u += shift * a_p;
+                v += shift * a_c;
+                JointKind::Revolute {
+                    axis_in_parent: a_p,
+                    axis_in_child: a_c,
+                    zero_rotation: p.rotation.inverse() * c.rotation,
+                }
+            }
+        };
+        geometry.push((kind, u, v));
+    }
+    let range_cap = opts.range_deg.map(f64::to_radians);
+    let spherical_waves: Vec<[Wave; 3]> =
+        (0..nj).map(|_| [Wave::new(&mut rng), Wave::new(&mut rng), Wave::new(&mut rng)]).collect();
+    let hinge_waves: Vec<Wave> = (0..nj).map(|_| Wave::new(&mut rng)).collect();
+    let root_phase = rng.random_range(0.0..TAU);
+    let walk_radius = rng.random_range(2.0..4.0);
+    let root_waves = [Wave::new(&mut rng), Wave::new(&mut rng), Wave::new(&mut rng)];
+    let root_rest = rest[0];
+
+    let nf = opts.frames;
+    let mut root_poses = Vec::with_capacity(nf);
+    let mut rel_rot = vec![Vec::with_capacity(nf); nj];
+    let mut hinge = vec![Vec::with_capacity(nf); nj];
+    let mut tracks: Vec<Vec<Option<Isometry3<f64>>>> = vec![Vec::with_capacity(nf); ns];
+    let n_t = Normal::new(0.0, (opts.noise_mm * 1e-3).max(0.0)).expect("finite noise");
+    let n_r = Normal::new(0.0, opts.noise_deg.to_radians().max(0.0)).expect("finite noise");
+    for f in 0..nf {
+        let t = f as f64 / opts.fps;
+        // Walk a circle at about 1 m/s, turning with it, bobbing and swaying.
+        let phase = root_phase + t / walk_radius;
+        let pos = Vector3::new(walk_radius * phase.cos(), 1.3 + 0.03 * root_waves[0].at(t), walk_radius * phase.sin());
+        let sway = UnitQuaternion::from_euler_angles(0.15 * root_waves[1].at(t), 0.0, 0.15 * root_waves[2].at(t));
+        let heading = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -phase);
+        let root = Isometry3::from_parts(Translation3::from(pos), heading * sway) * root_rest;
+        let mut poses = vec![root; ns];
+        for (j, tj) in topo.joints.iter().enumerate() {
+            let (kind, u, v) = &geometry[j];
+            let parent_rest = rest[tj.parent].rotation;
+            let q = match kind {
+                JointKind::Spherical => {
+                    let amp = layout[j].range.1.to_radians();
+                    let amp = range_cap.map_or(amp, |c| amp.min(c));
+                    // Rotation vector in world-at-rest axes, carried into the parent's frame.
+                    let w = Vector3::from_fn(|k, _| amp * spherical_waves[j][k].at(t));
+                    let q = UnitQuaternion::from_scaled_axis(parent_rest.inverse() * w)
+                        * parent_rest.inverse()
+                        * rest[tj.child].rotation;
+                    hinge[j].push(0.0);
+                    q
+                }
+                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let (lo, hi) = (layout[j].range.0.to_radians(), layout[j].range.1.to_radians());
+                    let (mid, mut half) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+                    if let Some(c) = range_cap {
+                        half = half.min(c);
+                    }
+                    let th = mid + half * hinge_waves[j].at(t);
+                    hinge[j].push(th);
+                    UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis_in_parent), th) * zero_rotation
+                }
+            };
+            rel_rot[j].push(q);
+            poses[tj.child] = poses[tj.parent] * Isometry3::from_parts(Translation3::from(u - q * v), q);
+        }
+        root_poses.push(Some(root));
+        for s in 0..ns {
+            let p = poses[s];
+            let mut rot = UnitQuaternion::from_scaled_axis(Vector3::from_fn(|_, _| n_r.sample(&mut rng))) * p.rotation;
+            let mut pos = p.translation.vector + Vector3::from_fn(|_, _| n_t.sample(&mut rng));
+            if opts.outliers > 0.0 && rng.random_bool(opts.outliers.clamp(0.0, 1.0)) {
+                pos += unit_random(&mut rng) * rng.random_range(0.03..0.10);
+                let axis = Unit::new_normalize(unit_random(&mut rng));
+                rot = UnitQuaternion::from_axis_angle(&axis, rng.random_range(10.0..30.0f64).to_radians()) * rot;
+            }
+            tracks[s].push(Some(Isometry3::from_parts(Translation3::from(pos), rot)));
+        }
+    }
+    for _ in 0..opts.gaps {
+        if nf < 10 {
+            break;
+        }
+        let s = rng.random_range(0..ns);
+        let len = rng.random_range(5..=30.min(nf / 2));
+        let start = rng.random_range(0..nf - len);
+        for p in &mut tracks[s][start..start + len] {
+            *p = None;
+        }
+    }
+    let capture = Capture {
+        source: PathBuf::from("generated"),
+        frame_rate: opts.fps,
+        frame_count: nf,
+        segments: topo
+            .segments
+            .iter()
+            .zip(tracks)
+            .map(|(name, poses)| SegmentTrack { name: name.clone(), poses })
+            .collect(),
+    };
+    let joints = topo
+        .joints
+        .iter()
+        .enumerate()
+        .zip(geometry)
+        .map(|((j, tj), (kind, u, v))| SolvedJoint {
+            name: tj.name.clone(),
+            parent: tj.parent,
+            child: tj.child,
+            chain: topo.chain_of(j).to_owned(),
+            hinge_angles: if matches!(kind, JointKind::Revolute { .. }) {
+                std::mem::take(&mut hinge[j])
+            } else {
+                Vec::new()
+            },
+            kind,
+            center_in_parent: u,
+            center_in_child: v,
+            residual_rms_m: 0.0,
+            relative_rotations: std::mem::take(&mut rel_rot[j]),
+        })
+        .collect();
+    let truth = Skeleton {
+        frame_rate: opts.fps,
+        frame_count: nf,
+        reference_frame: 0,
+        joints,
+        // SPEC: a chain ends at its last segment's origin unless the topology says otherwise.
+        ends: topo
+            .chains
+            .iter()
+            .map(|c| SolvedEnd {
+                segment: c.end_segment,
+                chain: c.name.clone(),
+                point_in_segment: topo.end_points[c.end_segment],
+            })
+            .collect(),
+        topology: topo.clone(),
+        root_poses,
+        segment_fit: vec![SegmentFit::default(); ns],
+        warnings: Vec::new(),
+    };
+    Generated { capture, truth }
+}

@@ -1,0 +1,446 @@
+//! The kinsynth pose file (`"format": "kinsynth-poses"`), read as a stream: the segments'
+//! matrices go straight into isometries without an intermediate JSON tree.
+
+use crate::capture::{Capture, SegmentTrack};
+use crate::error::{Error, Location, Result};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::de::{self, DeserializeSeed, IgnoredAny, MapAccess, SeqAccess, Visitor};
+use std::cell::RefCell;
+use std::fmt;
+use std::path::Path;
+
+/// How far a pose's rotation part may be from orthonormal (max entry of |RᵀR − I|, and |det − 1|).
+pub const RIGID_TOLERANCE: f64 = 1e-4;
+
+/// The first precise problem found while streaming, kept aside because serde's own error
+/// type only carries a message and a line.
+type Problem = RefCell<Option<(Location, String)>>;
+
+/// Reads and validates a pose file, converting it to metres and Y-up.
+pub fn read(path: &Path) -> Result<Capture> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
+    parse(path, &bytes)
+}
+
+/// Parses pose-file bytes; `path` only names the file in messages.
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<Capture> {
+    let problem: Problem = RefCell::new(None);
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let raw = FileSeed { problem: &problem }.deserialize(&mut de).and_then(|raw| {
+        de.end()?;
+        Ok(raw)
+    });
+    let raw = match raw {
+        Ok(raw) => raw,
+        Err(e) => {
+            let line = e.line();
+            if let Some((at, message)) = problem.into_inner() {
+                return Err(Error::input(path, at.with_line(line), message));
+            }
+            let message = strip_position(&e.to_string());
+            let message = if e.is_syntax() || e.is_eof() { format!("not valid JSON: {message}") } else { message };
+            return Err(Error::input(path, Location::default().with_line(line), message));
+        }
+    };
+    raw.into_capture(path)
+}
+
+/// serde_json appends " at line L column C"; we report the line ourselves.
+fn strip_position(message: &str) -> String {
+    match message.rfind(" at line ") {
+        Some(i) => message[..i].to_owned(),
+        None => message.to_owned(),
+    }
+}
+
+#[derive(Default)]
+struct RawFile {
+    format: Option<String>,
+    version: Option<serde_json::Number>,
+    units: Option<String>,
+    up: Option<String>,
+    frame_rate: Option<f64>,
+    segments: Option<Vec<SegmentTrack>>,
+}
+
+impl RawFile {
+    fn into_capture(self, path: &Path) -> Result<Capture> {
+        match self.format.as_deref() {
+            Some("kinsynth-poses") => {}
+            Some(other) => {
+                return Err(Error::input(
+                    path,
+                    Location::field("format"),
+                    format!("is \"{other}\", expected \"kinsynth-poses\""),
+                ));
+            }
+            None => {
+                return Err(Error::input(
+                    path,
+                    Location::field("format"),
+                    "missing: not a kinsynth pose file (expected \"format\": \"kinsynth-poses\")",
+                ));
+            }
+        }
+        match &self.version {
+            Some(v) if v.as_u64() == Some(1) => {}
+            Some(v) => {
+                return Err(Error::input(
+                    path,
+                    Location::field("version"),
+                    format!("is {v}, this kinsynth reads version 1"),
+                ));
+            }
+            None => return Err(Error::input(path, Location::field("version"), "missing")),
+        }
+        let scale = match self.units.as_deref().unwrap_or("m") {
+            "m" => 1.0,
+            "cm" => 0.01,
+            "mm" => 0.001,
+            other => {
+                return Err(Error::input(
+                    path,
+                    Location::field("units"),
+                    format!("is \"{other}\", expected \"m\", \"cm\" or \"mm\""),
+                ));
+            }
+        };
+        let z_up = match self.up.as_deref().unwrap_or("y") {
+            "y" => false,
+            "z" => true,
+            other => {
+                return Err(Error::input(
+                    path,
+                    Location::field("up"),
+                    format!("is \"{other}\", expected \"y\" or \"z\""),
+                ));
+            }
+        };
+        let frame_rate = match self.frame_rate {
+            Some(r) if r.is_finite() && r > 0.0 => r,
+            Some(r) => {
+                return Err(Error::input(
+                    path,
+                    Location::field("frame_rate"),
+                    format!("is {r}, it must be a positive number of frames per second"),
+                ));
+            }
+            None => return Err(Error::input(path, Location::field("frame_rate"), "missing")),
+        };
+        let mut segments = self
+            .segments
+            .ok_or_else(|| Error::input(path, Location::field("segments"), "missing: the file holds no poses"))?;
+        let Some(first) = segments.first() else {
+            return Err(Error::input(path, Location::field("segments"), "is empty"));
+        };
+        let frame_count = first.poses.len();
+        let first_name = first.name.clone();
+        for s in &segments {
+            if s.poses.len() != frame_count {
+                return Err(Error::input(
+                    path,
+                    Location::segment(&s.name),
+                    format!(
+                        "has {} frames, but segment {first_name} has {frame_count}: every segment needs one entry per frame",
+                        s.poses.len()
+                    ),
+                ));
+            }
+        }
+        if frame_count == 0 {
+            return Err(Error::input(path, Location::field("segments"), "hold no frames"));
+        }
+        let to_y_up = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
+        for s in &mut segments {
+            for pose in s.poses.iter_mut().flatten() {
+                pose.translation.vector *= scale;
+                if z_up {
+                    *pose = Isometry3::from_parts(
+                        Translation3::from(to_y_up * pose.translation.vector),
+                        to_y_up * pose.rotation,
+                    );
+                }
+            }
+        }
+        Ok(Capture { source: path.to_owned(), frame_rate, frame_count, segments })
+    }
+}
+
+struct FileSeed<'p> {
+    problem: &'p Problem,
+}
+
+impl<'de> DeserializeSeed<'de> for FileSeed<'_> {
+    type Value = RawFile;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<RawFile, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for FileSeed<'_> {
+    type Value = RawFile;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a JSON object (a kinsynth pose file)")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<RawFile, A::Error> {
+        let mut raw = RawFile::default();
+        while let Some(key) = map.next_key::<String>()? {
+            let field = |e: A::Error| -> A::Error {
+                if self.problem.borrow().is_none() {
+                    *self.problem.borrow_mut() = Some((Location::field(&key), strip_position(&e.to_string())));
+                }
+                e
+            };
+            match key.as_str() {
+                "format" => raw.format = Some(map.next_value().map_err(field)?),
+                "version" => raw.version = Some(map.next_value().map_err(field)?),
+                "units" => raw.units = Some(map.next_value().map_err(field)?),
+                "up" => raw.up = Some(map.next_value().map_err(field)?),
+                "frame_rate" => raw.frame_rate = Some(map.next_value().map_err(field)?),
+                "segments" => raw.segments = Some(map.next_value_seed(SegmentsSeed { problem: self.problem })?),
+                _ => {
+                    map.next_value::<IgnoredAny>()?;
+                }
+            }
+        }
+        Ok(raw)
+    }
+}
+
+struct SegmentsSeed<'p> {
+    problem: &'p Problem,
+}
+
+impl<'de> DeserializeSeed<'de> for SegmentsSeed<'_> {
+    type Value = Vec<SegmentTrack>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<Self::Value, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for SegmentsSeed<'_> {
+    type Value = Vec<SegmentTrack>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("an object mapping segment names to lists of 4x4 matrices")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut segments: Vec<SegmentTrack> = Vec::new();
+        while let Some(name) = map.next_key::<String>()? {
+            if segments.iter().any(|s| s.name == name) {
+                return Err(fail(self.problem, Location::segment(&name), "appears twice".into()));
+            }
+            let poses = map.next_value_seed(FramesSeed { problem: self.problem, segment: &name })?;
+            segments.push(SegmentTrack { name, poses });
+        }
+        Ok(segments)
+    }
+}
+
+/// Records the precise problem and returns a serde error that stops the parse.
+fn fail<E: de::Error>(problem: &Problem, at: Location, message: String) -> E {
+    let text = message.clone();
+    let mut slot = problem.borrow_mut();
+    if slot.is_none() {
+        *slot = Some((at, message));
+    }
+    E::custom(text)
+}
+
+struct FramesSeed<'p, 'n> {
+    problem: &'p Problem,
+    segment: &'n str,
+}
+
+impl<'de> DeserializeSeed<'de> for FramesSeed<'_, '_> {
+    type Value = Vec<Option<Isometry3<f64>>>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<Self::Value, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for FramesSeed<'_, '_> {
+    type Value = Vec<Option<Isometry3<f64>>>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a list with one 4x4 matrix or null per frame")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut poses = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+        loop {
+            let frame = poses.len();
+            let seed = MatrixSeed { problem: self.problem, segment: self.segment, frame };
+            match seq.next_element_seed(seed) {
+                Ok(Some(pose)) => poses.push(pose),
+                Ok(None) => break,
+                Err(e) => {
+                    let at = Location::segment(self.segment).with_frame(frame);
+                    let message = strip_position(&e.to_string());
+                    return Err(fail(self.problem, at, message));
+                }
+            }
+        }
+        Ok(poses)
+    }
+}
+
+struct MatrixSeed<'p, 'n> {
+    problem: &'p Problem,
+    segment: &'n str,
+    frame: usize,
+}
+
+impl MatrixSeed<'_, '_> {
+    fn fail<E: de::Error>(&self, message: String) -> E {
+        fail(self.problem, Location::segment(self.segment).with_frame(self.frame), message)
+    }
+}
+
+impl<'de> DeserializeSeed<'de> for MatrixSeed<'_, '_> {
+    type Value = Option<Isometry3<f64>>;
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<Self::Value, D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> Visitor<'de> for MatrixSeed<'_, '_> {
+    type Value = Option<Isometry3<f64>>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a 4x4 row-major matrix (a list of 4 rows of 4 numbers) or null")
+    }
+    fn visit_unit<E: de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_none<E: de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut m = [[0.0f64; 4]; 4];
+        let mut rows = 0;
+        while let Some(row) = seq
+            .next_element::<RowOf4>()
+            .map_err(|e| self.fail::<A::Error>(format!("row {rows}: {}", strip_position(&e.to_string()))))?
+        {
+            if rows < 4 {
+                m[rows] = row.0;
+            }
+            rows += 1;
+        }
+        if rows != 4 {
+            return Err(self.fail(format!("matrix has {rows} rows, expected 4 (a 4x4 matrix)")));
+        }
+        self.to_pose(&m).map(Some).map_err(|msg| self.fail(msg))
+    }
+    fn visit_map<A: MapAccess<'de>>(self, _map: A) -> std::result::Result<Self::Value, A::Error> {
+        Err(self.fail("is an object, expected a 4x4 matrix or null".into()))
+    }
+    fn visit_f64<E: de::Error>(self, _v: f64) -> std::result::Result<Self::Value, E> {
+        Err(self.fail("is a number, expected a 4x4 matrix or null".into()))
+    }
+    fn visit_u64<E: de::Error>(self, _v: u64) -> std::result::Result<Self::Value, E> {
+        Err(self.fail("is a number, expected a 4x4 matrix or null".into()))
+    }
+    fn visit_i64<E: de::Error>(self, _v: i64) -> std::result::Result<Self::Value, E> {
+        Err(self.fail("is a number, expected a 4x4 matrix or null".into()))
+    }
+    fn visit_str<E: de::Error>(self, _v: &str) -> std::result::Result<Self::Value, E> {
+        Err(self.fail("is a string, expected a 4x4 matrix or null".into()))
+    }
+    fn visit_bool<E: de::Error>(self, _v: bool) -> std::result::Result<Self::Value, E> {
+        Err(self.fail("is a boolean, expected a 4x4 matrix or null".into()))
+    }
+}
+
+impl MatrixSeed<'_, '_> {
+    /// Checks that `m` is a finite rigid transform and turns it into an isometry.
+    fn to_pose(&self, m: &[[f64; 4]; 4]) -> std::result::Result<Isometry3<f64>, String> {
+        if m.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("matrix holds a value that is not a finite number".into());
+        }
+        let last = m[3];
+        if last[0].abs() > 1e-9 || last[1].abs() > 1e-9 || last[2].abs() > 1e-9 || (last[3] - 1.0).abs() > 1e-9 {
+            return Err(format!(
+                "last row is [{}, {}, {}, {}], expected [0, 0, 0, 1]",
+                last[0], last[1], last[2], last[3]
+            ));
+        }
+        let r = Matrix3::new(m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2]);
+        let det = r.determinant();
+        if det < 0.0 {
+            return Err(format!("rotation part is a mirror (determinant {det:.6}), expected a proper rotation (+1)"));
+        }
+        let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+        if off > RIGID_TOLERANCE || (det - 1.0).abs() > RIGID_TOLERANCE {
+            return Err(format!(
+                "rotation part is not rigid (|RᵀR − I| up to {off:.2e}, determinant {det:.6}; tolerance {RIGID_TOLERANCE:e})"
+            ));
+        }
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+        Ok(Isometry3::from_parts(Translation3::new(m[0][3], m[1][3], m[2][3]), rotation))
+    }
+}
+
+/// One matrix row: exactly four numbers.
+struct RowOf4([f64; 4]);
+
+impl<'de> de::Deserialize<'de> for RowOf4 {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct RowVisitor;
+        impl<'de> Visitor<'de> for RowVisitor {
+            type Value = RowOf4;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a row of 4 numbers")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<RowOf4, A::Error> {
+                let mut row = [0.0; 4];
+                let mut n = 0;
+                while let Some(v) = seq.next_element::<f64>()? {
+                    if n < 4 {
+                        row[n] = v;
+                    }
+                    n += 1;
+                }
+                if n != 4 {
+                    return Err(de::Error::custom(format!("has {n} numbers, expected 4 (a 4x4 matrix)")));
+                }
+                Ok(RowOf4(row))
+            }
+        }
+        d.deserialize_seq(RowVisitor)
+    }
+}
+
+/// Writes a capture as a pose file (metres, Y-up); used by `generate`.
+pub fn write_json(capture: &Capture, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut w = std::io::BufWriter::new(out);
+    write!(
+        w,
+        "{{\n\"format\": \"kinsynth-poses\",\n\"version\": 1,\n\"units\": \"m\",\n\"up\": \"y\",\n\"frame_rate\": {:?},\n\"segments\": {{",
+        capture.frame_rate
+    )?;
+    for (i, s) in capture.segments.iter().enumerate() {
+        write!(w, "{}\n\"{}\": [", if i > 0 { "," } else { "" }, s.name)?;
+        for (f, pose) in s.poses.iter().enumerate() {
+            if f > 0 {
+                w.write_all(b",")?;
+            }
+            w.write_all(b"\n")?;
+            match pose {
+                None => w.write_all(b"null")?,
+                Some(p) => {
+                    let m = p.to_homogeneous();
+                    w.write_all(b"[")?;
+                    for r in 0..4 {
+                        if r > 0 {
+                            w.write_all(b",")?;
+                        }
+                        write!(w, "[{:?},{:?},{:?},{:?}]", m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)])?;
+                    }
+                    w.write_all(b"]")?;
+                }
+            }
+        }
+        w.write_all(b"]")?;
+    }
+    w.write_all(b"\n}\n}\n")?;
+    w.flush()
+}

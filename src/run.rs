@@ -1,0 +1,99 @@
+//! What each subcommand does, between the parsed command line and the library.
+
+use crate::cli::{Cli, Command, EvaluateArgs, GenerateArgs, SolveArgs};
+use crate::error::{Error, Result};
+use crate::export::{Staged, report};
+use crate::generate::{GenerateOptions, generate};
+use crate::synth::{SolveOptions, solve};
+use crate::topology::Topology;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Runs one command; `Ok` carries what to print on stdout.
+pub fn run(cli: Cli) -> Result<String> {
+    let quiet = cli.quiet;
+    match cli.command {
+        Command::Solve(a) => run_solve(a, quiet),
+        Command::Generate(a) => run_generate(a, quiet),
+        Command::Evaluate(a) => run_evaluate(a),
+    }
+}
+
+fn progress(quiet: bool, message: &str) {
+    if !quiet && std::io::stderr().is_terminal() {
+        eprintln!("{message}");
+    }
+}
+
+fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
+    let explicit = a.report.is_some() || a.glb.is_some() || a.gltf.is_some() || a.bvh.is_some();
+    let mut report_path = a.report.clone();
+    let (glb, gltf, bvh) = (a.glb.clone(), a.gltf.clone(), a.bvh.clone());
+    let mut default_dir = None;
+    if !explicit {
+        let dir = a.out_dir.clone().unwrap_or_else(|| PathBuf::from("kinsynth-out"));
+        report_path = Some(dir.join("skeleton.json"));
+        default_dir = Some(dir);
+    }
+    let topology = Topology::from_arg(a.topology.as_deref().unwrap_or("human"))?;
+    progress(quiet, &format!("reading {}", a.input.display()));
+    let capture = crate::input::read_capture(&a.input)?;
+    progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
+    let skeleton = solve(&capture, &topology, &SolveOptions { reference_frame: a.reference_frame })?;
+    if glb.is_some() || gltf.is_some() || bvh.is_some() {
+        return Err(Error::Usage("glTF and BVH export are not available in this build yet".into()));
+    }
+    if let Some(dir) = &default_dir {
+        std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
+    }
+    let mut staged = Staged::new();
+    if let Some(p) = &report_path {
+        let r = report::build(&skeleton);
+        staged.write(p, |w| report::write(&r, w))?;
+    }
+    staged.commit()?;
+    if !quiet {
+        for w in &skeleton.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
+    Ok(String::new())
+}
+
+fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
+    let check = |ok: bool, what: &str| if ok { Ok(()) } else { Err(Error::Usage(what.to_owned())) };
+    check(a.frames >= 1, "--frames must be at least 1")?;
+    check(a.fps.is_finite() && a.fps > 0.0, "--fps must be a positive number")?;
+    check(a.noise_mm.is_finite() && a.noise_mm >= 0.0, "--noise-mm must be zero or more")?;
+    check(a.noise_deg.is_finite() && a.noise_deg >= 0.0, "--noise-deg must be zero or more")?;
+    check((0.0..=1.0).contains(&a.outliers), "--outliers must be a fraction between 0 and 1")?;
+    check(a.range_deg.is_none_or(|r| r.is_finite() && r > 0.0), "--range-deg must be a positive number")?;
+    let topology = Topology::from_arg(&a.topology)?;
+    let opts = GenerateOptions {
+        frames: a.frames,
+        fps: a.fps,
+        seed: a.seed,
+        noise_mm: a.noise_mm,
+        noise_deg: a.noise_deg,
+        outliers: a.outliers,
+        gaps: a.gaps,
+        range_deg: a.range_deg,
+    };
+    progress(quiet, &format!("generating {} frames", a.frames));
+    let g = generate(&topology, &opts);
+    let mut staged = Staged::new();
+    staged.write(&a.out, |w| crate::input::pose_json::write_json(&g.capture, w))?;
+    if let Some(t) = &a.truth {
+        let r = report::build(&g.truth);
+        staged.write(t, |w| report::write(&r, w))?;
+    }
+    staged.commit()?;
+    Ok(String::new())
+}
+
+fn run_evaluate(a: EvaluateArgs) -> Result<String> {
+    let truth = report::read(&a.truth)?;
+    let rep = report::read(&a.report)?;
+    let e = crate::evaluate::evaluate(&truth, &rep, &a.report)?;
+    if a.json { Ok(serde_json::to_string_pretty(&e).expect("plain data serializes") + "\n") } else { Ok(e.table()) }
+}

@@ -1,0 +1,659 @@
+//! The motion of every frame: the root pose and every joint angle, fitted to all measured
+//! segments of the frame at once (not joint by joint), by Gauss-Newton on the noise-weighted
+//! distance between model and measured segment poses.
+//!
+//! Placing a joint through its parent segment alone carries the parent's noise to the joint
+//! and down the chain; fitting the whole tree weights every segment by its own noise, so a
+//! joint point is pinned by both of its segments and by everything beyond them.
+//!
+//! The normal matrix of this fit is sparse in a known way: two variables couple only when
+//! one joint is an ancestor of the other. Ordering the variables leaves first (root last)
+//! makes its Cholesky factor keep exactly that pattern, so the factorisation only visits
+//! ancestor pairs.
+
+use super::noise::Noise;
+use crate::skeleton::JointKind;
+use crate::topology::Topology;
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
+
+/// The solved geometry of one joint as the frame solver needs it.
+#[derive(Debug, Clone)]
+pub struct JointGeometry {
+    pub kind: JointKind,
+    pub u: Vector3<f64>,
+    pub v: Vector3<f64>,
+}
+
+/// The state of one frame: the root pose and each joint's relative rotation (and, for a
+/// revolute joint, its angle).
+#[derive(Debug, Clone)]
+pub struct FrameState {
+    pub root: Isometry3<f64>,
+    pub rotations: Vec<UnitQuaternion<f64>>,
+    pub angles: Vec<f64>,
+}
+
+/// Per-frame results over the whole capture.
+pub struct Motion {
+    pub root: Vec<Option<Isometry3<f64>>>,
+    pub rotations: Vec<Vec<UnitQuaternion<f64>>>,
+    pub angles: Vec<Vec<f64>>,
+    /// `observed[j][f]`: some segment at or beyond joint j's child was used in frame f.
+    pub observed: Vec<Vec<bool>>,
+    /// `used[s][f]`: segment s's sample entered the fit of frame f.
+    pub used: Vec<Vec<bool>>,
+    /// `outlier[s][f]`: segment s was measured in frame f but treated as an outlier.
+    pub outlier: Vec<Vec<bool>>,
+    /// `errors[f * segments + s]`: position (m) and orientation (rad) error of a used sample.
+    pub errors: Vec<(f64, f64)>,
+}
+
+/// Which variables a segment's pose depends on, and the variable layout of the fit.
+struct Layout {
+    /// Offset of each joint's first variable.
+    offset: Vec<usize>,
+    /// Offset of the root's six variables (last).
+    root_offset: usize,
+    n: usize,
+    /// For each variable, the later variables it couples with (same joint, ancestors, root).
+    couples: Vec<Vec<usize>>,
+    /// For each segment, the joints from the root to it.
+    paths: Vec<Vec<usize>>,
+    /// For each joint, the segments at or beyond its child.
+    subtree: Vec<Vec<usize>>,
+}
+
+fn dof(kind: &JointKind) -> usize {
+    match kind {
+        JointKind::Spherical => 3,
+        JointKind::Revolute { .. } => 1,
+    }
+}
+
+impl Layout {
+    fn new(topo: &Topology, geom: &[JointGeometry]) -> Layout {
+        let nj = topo.joints.len();
+        let mut offset = vec![0; nj];
+        let mut k = 0;
+        for j in (0..nj).rev() {
+            offset[j] = k;
+            k += dof(&geom[j].kind);
+        }
+        let root_offset = k;
+        let n = k + 6;
+        let paths: Vec<Vec<usize>> = (0..topo.segments.len()).map(|s| topo.path_to(s)).collect();
+        let mut couples = vec![Vec::new(); n];
+        for j in 0..nj {
+            let path = &paths[topo.joints[j].child];
+            let d = dof(&geom[j].kind);
+            for a in 0..d {
+                let i = offset[j] + a;
+                let mut c: Vec<usize> = (a + 1..d).map(|b| offset[j] + b).collect();
+                for &anc in path.iter().filter(|&&x| x != j) {
+                    c.extend((0..dof(&geom[anc].kind)).map(|b| offset[anc] + b));
+                }
+                c.extend(root_offset..n);
+                c.sort_unstable();
+                couples[i] = c;
+            }
+        }
+        for a in 0..6 {
+            couples[root_offset + a] = (root_offset + a + 1..n).collect();
+        }
+        let subtree = (0..nj)
+            .map(|j| (0..topo.segments.len()).filter(|&s| paths[s].contains(&j)).collect::<Vec<usize>>())
+            .collect();
+        Layout { offset, root_offset, n, couples, paths, subtree }
+    }
+}
+
+/// Factors in place the symmetric positive (semi)definite `h` (row-major n×n, lower
+/// triangle used) whose pattern is given by `couples`, into its Cholesky factor L.
+fn sparse_cholesky(h: &mut [f64], n: usize, couples: &[Vec<usize>]) {
+    for j in 0..n {
+        let d = h[j * n + j];
+        let l = if d > 1e-12 { d } else { 1e-12 }.sqrt();
+        h[j * n + j] = l;
+        for &i in &couples[j] {
+            h[i * n + j] /= l;
+        }
+        let cj = &couples[j];
+        for (ai, &a) in cj.iter().enumerate() {
+            let laj = h[a * n + j];
+            for &bb in &cj[..=ai] {
+                h[a * n + bb] -= laj * h[bb * n + j];
+            }
+        }
+    }
+}
+
+/// Solves `L Lᵀ x = b` in place with the factor from [`sparse_cholesky`].
+fn sparse_cholesky_solve(l: &[f64], b: &mut [f64], n: usize, couples: &[Vec<usize>]) {
+    for j in 0..n {
+        b[j] /= l[j * n + j];
+        let y = b[j];
+        for &i in &couples[j] {
+            b[i] -= l[i * n + j] * y;
+        }
+    }
+    for j in (0..n).rev() {
+        let mut x = b[j];
+        for &i in &couples[j] {
+            x -= l[i * n + j] * b[i];
+        }
+        b[j] = x / l[j * n + j];
+    }
+}
+
+/// The frame solver for one topology and joint geometry.
+pub struct FrameSolver<'a> {
+    topo: &'a Topology,
+    geom: &'a [JointGeometry],
+    layout: Layout,
+    /// Per segment: 1/σ_rotation and 1/σ_translation.
+    inv_sigma: Vec<(f64, f64)>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    poses: Vec<Isometry3<f64>>,
+    seg_cost: Vec<f64>,
+    dx: Vec<f64>,
+    trial: FrameState,
+    /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: their sums over the joint's subtree.
+    phi: Vec<Vector6<f64>>,
+    inertia: Vec<Matrix6<f64>>,
+    acc_phi: Vec<Vector6<f64>>,
+    acc_inertia: Vec<Matrix6<f64>>,
+    /// Per variable, its world twist.
+    twist: Vec<Vector6<f64>>,
+}
+
+/// A step smaller than this (radians or metres) ends the iteration: each step shrinks the
+/// error about a hundredfold, so what remains is about a micrometre.
+const CONVERGED: f64 = 1e-3;
+
+/// The rotation vector of `q` (its log); a series in place of `atan2` for small angles, which
+/// is where the frame fit spends its time.
+pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let s2 = v.norm_squared();
+    if s2 < 0.01 * w * w {
+        // 2·atan(x)/x·v/w with x = |v|/w ≤ 0.1; the next term is below 1e-9.
+        let x2 = s2 / (w * w);
+        v * (2.0 / w * (1.0 - x2 / 3.0 + x2 * x2 / 5.0 - x2 * x2 * x2 / 7.0))
+    } else {
+        q.scaled_axis()
+    }
+}
+
+/// The rotation `exp(w)`; a series in place of `sin`/`cos` for small angles.
+pub fn exp_rotation(w: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let h2 = w.norm_squared() * 0.25;
+    if h2 < 1e-4 {
+        // cos and sin/x of the half angle to fourth order; the next term is below 1e-12.
+        let c = 1.0 - h2 / 2.0 + h2 * h2 / 24.0;
+        let s = 0.5 * (1.0 - h2 / 6.0 + h2 * h2 / 120.0);
+        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(c, s * w.x, s * w.y, s * w.z))
+    } else {
+        UnitQuaternion::from_scaled_axis(*w)
+    }
+}
+
+/// `J_l⁻¹(r)` of SO(3): maps a left perturbation of a rotation to the change of its log.
+fn inverse_left_jacobian(r: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
+    let th2 = r.norm_squared();
+    let k = r.cross_matrix();
+    let c = if th2 < 0.01 {
+        // Series of 1/θ² − (1 + cos θ)/(2θ sin θ); the next term is below 1e-9 here.
+        1.0 / 12.0 + th2 / 720.0 + th2 * th2 / 30240.0
+    } else {
+        let th = th2.sqrt();
+        1.0 / th2 - (1.0 + th.cos()) / (2.0 * th * th.sin())
+    };
+    nalgebra::Matrix3::identity() - 0.5 * k + c * k * k
+}
+
+impl<'a> FrameSolver<'a> {
+    pub fn new(topo: &'a Topology, geom: &'a [JointGeometry], noise: &[Noise]) -> Self {
+        let layout = Layout::new(topo, geom);
+        let n = layout.n;
+        let inv_sigma = noise.iter().map(|nz| (1.0 / nz.rotation_rad, 1.0 / nz.translation_m)).collect();
+        FrameSolver {
+            topo,
+            geom,
+            layout,
+            inv_sigma,
+            h: vec![0.0; n * n],
+            g: vec![0.0; n],
+            poses: vec![Isometry3::identity(); topo.segments.len()],
+            seg_cost: vec![0.0; topo.segments.len()],
+            dx: vec![0.0; n],
+            phi: vec![Vector6::zeros(); topo.segments.len()],
+            inertia: vec![Matrix6::zeros(); topo.segments.len()],
+            acc_phi: vec![Vector6::zeros(); topo.joints.len()],
+            acc_inertia: vec![Matrix6::zeros(); topo.joints.len()],
+            twist: vec![Vector6::zeros(); n],
+
+            trial: FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() },
+        }
+    }
+
+    /// The relative pose of joint j's child in its parent's frame.
+    fn relative(&self, j: usize, q: &UnitQuaternion<f64>) -> Isometry3<f64> {
+        let g = &self.geom[j];
+        Isometry3::from_parts(Translation3::from(g.u - q * g.v), *q)
+    }
+
+    fn forward(&mut self, st: &FrameState) {
+        self.poses[0] = st.root;
+        for (j, joint) in self.topo.joints.iter().enumerate() {
+            self.poses[joint.child] = self.poses[joint.parent] * self.relative(j, &st.rotations[j]);
+        }
+    }
+
+    /// Weighted squared residual of every used segment (`None` for unused ones).
+    fn residual(&self, s: usize, m: &Isometry3<f64>) -> ([f64; 6], f64) {
+        let p = &self.poses[s];
+        let (wr, wt) = self.inv_sigma[s];
+        let rr = log_rotation(&(p.rotation * m.rotation.inverse())) * wr;
+        let rt = (p.translation.vector - m.translation.vector) * wt;
+        let r = [rr.x, rr.y, rr.z, rt.x, rt.y, rt.z];
+        (r, r.iter().map(|x| x * x).sum())
+    }
+
+    /// Linearises the fit at the current poses (`forward` done): fills the gradient and, with
+    /// `hessian`, the normal matrix; stores each used segment's weighted squared residual and
+    /// returns the cost.
+    ///
+    /// In spatial-vector form a joint degree of freedom is a world twist ξ = (ω, c × ω), and
+    /// its Jacobian column for segment s is `P_s ξ` with `P_s` depending on s alone. So the
+    /// gradient entry is `ξᵀ Σ_s P_sᵀ ρ_s` and the normal-matrix entry of two coupled
+    /// variables is `ξ_aᵀ (Σ_s P_sᵀ P_s) ξ_b`, both sums over the subtree of the deeper joint:
+    /// accumulated once from the leaves up instead of once per segment and column pair.
+    fn linearize(&mut self, st: &FrameState, meas: &[Option<Isometry3<f64>>], used: &[bool], hessian: bool) -> f64 {
+        let n = self.layout.n;
+        let ns = meas.len();
+        let mut cost = 0.0;
+        // Per segment: φ_s = P_sᵀ ρ_s and M_s = P_sᵀ P_s.
+        for s in 0..ns {
+            self.seg_cost[s] = 0.0;
+            self.phi[s] = Vector6::zeros();
+            if hessian {
+                self.inertia[s] = Matrix6::zeros();
+            }
+            if !used[s] {
+                continue;
+            }
+            let m = meas[s].as_ref().unwrap();
+            let (r, e2) = self.residual(s, m);
+            self.seg_cost[s] = e2;
+            cost += e2;
+            let (wr, wt) = self.inv_sigma[s];
+            let r_rot = Vector3::new(r[0], r[1], r[2]);
+            let r_pos = Vector3::new(r[3], r[4], r[5]);
+            // d log(exp(δ)·R) = J_l⁻¹(r)·δ: the exact derivative keeps the minimum exact.
+            let a = inverse_left_jacobian(&(r_rot / wr)) * wr;
+            let p = self.poses[s].translation.vector;
+            let tau = a.transpose() * r_rot + wt * p.cross(&r_pos);
+            let force = wt * r_pos;
+            self.phi[s] = Vector6::new(tau.x, tau.y, tau.z, force.x, force.y, force.z);
+            if hessian {
+                let wt2 = wt * wt;
+                let px = p.cross_matrix();
+                let top_left = a.transpose() * a + wt2 * (px.transpose() * px);
+                let top_right = wt2 * px;
+                let mut mm = Matrix6::zeros();
+                mm.fixed_view_mut::<3, 3>(0, 0).copy_from(&top_left);
+                mm.fixed_view_mut::<3, 3>(0, 3).copy_from(&top_right);
+                mm.fixed_view_mut::<3, 3>(3, 0).copy_from(&top_right.transpose());
+                mm.fixed_view_mut::<3, 3>(3, 3).copy_from(&(nalgebra::Matrix3::identity() * wt2));
+                self.inertia[s] = mm;
+            }
+        }
+        // Subtree sums, leaves first; the root segment's sum covers everything.
+        for j in (0..self.topo.joints.len()).rev() {
+            let c = self.topo.joints[j].child;
+            let mut phi = self.phi[c];
+            for &k in &self.topo.child_joints[c] {
+                phi += self.acc_phi[k];
+            }
+            self.acc_phi[j] = phi;
+            if hessian {
+                let mut mm = self.inertia[c];
+                for &k in &self.topo.child_joints[c] {
+                    mm += self.acc_inertia[k];
+                }
+                self.acc_inertia[j] = mm;
+            }
+        }
+        let mut phi_all = self.phi[0];
+        let mut m_all = self.inertia[0];
+        for &k in &self.topo.child_joints[0] {
+            phi_all += self.acc_phi[k];
+            if hessian {
+                m_all += self.acc_inertia[k];
+            }
+        }
+        // Twists of every degree of freedom, in the layout's order.
+        let root_t = st.root.translation.vector;
+        for k in 0..3 {
+            let e = Vector3::ith(k, 1.0);
+            let v = root_t.cross(&e);
+            self.twist[self.layout.root_offset + k] = Vector6::new(e.x, e.y, e.z, v.x, v.y, v.z);
+            self.twist[self.layout.root_offset + 3 + k] = Vector6::new(0.0, 0.0, 0.0, e.x, e.y, e.z);
+        }
+        for (j, joint) in self.topo.joints.iter().enumerate() {
+            let parent = &self.poses[joint.parent];
+            let c = (parent * Point3::from(self.geom[j].u)).coords;
+            let o = self.layout.offset[j];
+            match &self.geom[j].kind {
+                JointKind::Spherical => {
+                    for k in 0..3 {
+                        let e = Vector3::ith(k, 1.0);
+                        let v = c.cross(&e);
+                        self.twist[o + k] = Vector6::new(e.x, e.y, e.z, v.x, v.y, v.z);
+                    }
+                }
+                JointKind::Revolute { axis_in_parent, .. } => {
+                    let w = parent.rotation * axis_in_parent;
+                    let v = c.cross(&w);
+                    self.twist[o] = Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z);
+                }
+            }
+        }
+        for (j, geom) in self.geom.iter().enumerate() {
+            let o = self.layout.offset[j];
+            for d in 0..dof(&geom.kind) {
+                self.g[o + d] = self.twist[o + d].dot(&self.acc_phi[j]);
+            }
+        }
+        for d in 0..6 {
+            let i = self.layout.root_offset + d;
+            self.g[i] = self.twist[i].dot(&phi_all);
+        }
+        if hessian {
+            self.h.iter_mut().for_each(|x| *x = 0.0);
+            // Joint b against itself and every variable after it that it couples with
+            // (its own later dofs, its ancestors', the root's).
+            for (j, geom) in self.geom.iter().enumerate() {
+                let o = self.layout.offset[j];
+                for d in 0..dof(&geom.kind) {
+                    let y = self.acc_inertia[j] * self.twist[o + d];
+                    let b = o + d;
+                    self.h[b * n + b] = self.twist[b].dot(&y);
+                    for &a in &self.layout.couples[b] {
+                        self.h[a * n + b] = self.twist[a].dot(&y);
+                    }
+                }
+            }
+            for d in 0..6 {
+                let b = self.layout.root_offset + d;
+                let y = m_all * self.twist[b];
+                self.h[b * n + b] = self.twist[b].dot(&y);
+                for &a in &self.layout.couples[b] {
+                    self.h[a * n + b] = self.twist[a].dot(&y);
+                }
+            }
+        }
+        cost
+    }
+
+    /// Damps and factors the normal matrix filled by `linearize`.
+    fn factor(&mut self, damping: f64) {
+        let n = self.layout.n;
+        for i in 0..n {
+            self.h[i * n + i] *= 1.0 + damping;
+        }
+        sparse_cholesky(&mut self.h, n, &self.layout.couples);
+    }
+
+    /// The Gauss-Newton step for the current gradient and factored normal matrix.
+    fn step(&mut self) {
+        let n = self.layout.n;
+        self.dx.copy_from_slice(&self.g);
+        self.dx.iter_mut().for_each(|x| *x = -*x);
+        sparse_cholesky_solve(&self.h, &mut self.dx, n, &self.layout.couples);
+    }
+
+    /// Applies the variable change `dx`; returns its largest component.
+    fn apply(&mut self, st: &mut FrameState, dx: &[f64]) -> f64 {
+        let mut biggest: f64 = 0.0;
+        for (j, joint) in self.topo.joints.iter().enumerate() {
+            let o = self.layout.offset[j];
+            match &self.geom[j].kind {
+                JointKind::Spherical => {
+                    let w = Vector3::new(dx[o], dx[o + 1], dx[o + 2]);
+                    biggest = biggest.max(w.amax());
+                    let parent = self.poses[joint.parent].rotation;
+                    st.rotations[j] = exp_rotation(&(parent.inverse() * w)) * st.rotations[j];
+                }
+                JointKind::Revolute { axis_in_parent, .. } => {
+                    biggest = biggest.max(dx[o].abs());
+                    st.angles[j] += dx[o];
+                    st.rotations[j] = exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j];
+                }
+            }
+        }
+        let o = self.layout.root_offset;
+        let w = Vector3::new(dx[o], dx[o + 1], dx[o + 2]);
+        let t = Vector3::new(dx[o + 3], dx[o + 4], dx[o + 5]);
+        biggest = biggest.max(w.amax()).max(t.amax());
+        st.root = Isometry3::from_parts(
+            Translation3::from(st.root.translation.vector + t),
+            exp_rotation(&w) * st.root.rotation,
+        );
+        biggest
+    }
+
+    /// Fits `st` to the used measured segments of one frame; returns each used segment's
+    /// weighted squared residual.
+    ///
+    /// Gauss-Newton converges only linearly here (by about 1/100 a step: the residuals are
+    /// noise, not zero), so the normal matrix is built and factored once and reused while the
+    /// gradient is recomputed each step; it is rebuilt, with more damping, only when a step
+    /// fails to lower the cost.
+    pub fn fit(&mut self, st: &mut FrameState, meas: &[Option<Isometry3<f64>>], used: &[bool]) -> &[f64] {
+        let mut damping = 1e-9;
+        self.forward(st);
+        let mut cost = self.linearize(st, meas, used, true);
+        self.factor(damping);
+        let mut trial = std::mem::replace(&mut self.trial, st.clone());
+        let mut current = true;
+        for _ in 0..30 {
+            self.step();
+            trial.clone_from(st);
+            let dx = std::mem::take(&mut self.dx);
+            let change = self.apply(&mut trial, &dx);
+            self.dx = dx;
+            self.forward(&trial);
+            let new_cost = self.linearize(&trial, meas, used, false);
+            let worse = new_cost > cost * (1.0 + 1e-9) && new_cost > 1e-24;
+            if !worse {
+                st.clone_from(&trial);
+                cost = new_cost;
+                current = true;
+                if change < CONVERGED {
+                    break;
+                }
+                continue;
+            }
+            // The step made things worse: rebuild the normal matrix here, damp harder.
+            damping *= 100.0;
+            if damping > 1e6 {
+                current = false;
+                break;
+            }
+            self.forward(st);
+            cost = self.linearize(st, meas, used, true);
+            self.factor(damping);
+            current = true;
+        }
+        self.trial = trial;
+        // `seg_cost` and the poses hold the last linearised state, which is `st` unless the
+        // loop gave up on a trial step.
+        if !current {
+            self.forward(st);
+            for s in 0..meas.len() {
+                self.seg_cost[s] = if used[s] { self.residual(s, meas[s].as_ref().unwrap()).1 } else { 0.0 };
+            }
+        }
+        &self.seg_cost
+    }
+
+    /// The closed-form state of one frame from the measured relative poses, with `held` for
+    /// what this frame cannot tell. `None` when no segment is usable.
+    pub fn initial_state(
+        &mut self,
+        meas: &[Option<Isometry3<f64>>],
+        used: &[bool],
+        held: &FrameState,
+        st: &mut FrameState,
+    ) -> bool {
+        st.clone_from(held);
+        for (j, joint) in self.topo.joints.iter().enumerate() {
+            let (Some(p), Some(c)) = (&meas[joint.parent], &meas[joint.child]) else { continue };
+            if !(used[joint.parent] && used[joint.child]) {
+                continue;
+            }
+            let rel = p.rotation.inverse() * c.rotation;
+            match &self.geom[j].kind {
+                JointKind::Spherical => st.rotations[j] = rel,
+                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let a = super::joint::twist_about(&(rel * zero_rotation.inverse()), axis_in_parent);
+                    let prev = held.angles[j];
+                    st.angles[j] = prev + crate::skeleton::wrap_angle(a - prev);
+                    st.rotations[j] =
+                        UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), st.angles[j])
+                            * zero_rotation;
+                }
+            }
+        }
+        if used[0] {
+            st.root = meas[0].unwrap();
+            return true;
+        }
+        // The root is not measured: carry it from the first used segment, nearest the root.
+        let Some(s) = (0..meas.len()).filter(|&s| used[s]).min_by_key(|&s| self.layout.paths[s].len()) else {
+            return false;
+        };
+        let mut chain = Isometry3::identity();
+        for &j in &self.layout.paths[s] {
+            chain *= self.relative(j, &st.rotations[j]);
+        }
+        st.root = meas[s].unwrap() * chain.inverse();
+        true
+    }
+
+    /// The position (metres) and orientation (radians) error of each used segment, for the
+    /// poses of the last `fit`.
+    pub fn errors(&self, meas: &[Option<Isometry3<f64>>], used: &[bool], out: &mut [(f64, f64)]) {
+        for s in 0..meas.len() {
+            out[s] = match (&meas[s], used[s]) {
+                (Some(m), true) => {
+                    let p = &self.poses[s];
+                    ((p.translation.vector - m.translation.vector).norm(), p.rotation.angle_to(&m.rotation))
+                }
+                _ => (0.0, 0.0),
+            };
+        }
+    }
+
+    /// Whether joint j is observed: some used segment lies at or beyond its child.
+    pub fn observed(&self, j: usize, used: &[bool]) -> bool {
+        self.layout.subtree[j].iter().any(|&s| used[s])
+    }
+
+    /// World poses of all segments for `st`.
+    pub fn segment_poses(&mut self, st: &FrameState) -> &[Isometry3<f64>] {
+        self.forward(st);
+        &self.poses
+    }
+}
+
+/// Picks which measured segments of one frame to leave out, given the joints whose two
+/// measured segments disagree (`flagged`): repeatedly the segment whose evaluated joints are
+/// most often flagged, so that a glitch of one segment is blamed on it and not on its
+/// neighbours.
+pub fn blame(topo: &Topology, measured: &[bool], flagged: &[bool]) -> Vec<usize> {
+    let mut covered = vec![false; topo.joints.len()];
+    let mut out = Vec::new();
+    loop {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for s in 0..topo.segments.len() {
+            if !measured[s] || out.contains(&s) {
+                continue;
+            }
+            let incident = topo.child_joints[s].iter().copied().chain(topo.parent_joint[s]);
+            let (mut evaluated, mut bad) = (0usize, 0usize);
+            for j in incident {
+                let jt = &topo.joints[j];
+                if measured[jt.parent] && measured[jt.child] {
+                    evaluated += 1;
+                    if flagged[j] && !covered[j] {
+                        bad += 1;
+                    }
+                }
+            }
+            if bad == 0 {
+                continue;
+            }
+            let score = bad as f64 / evaluated as f64;
+            if best.is_none_or(|(bs, bb, _)| score > bs || (score == bs && bad > bb)) {
+                best = Some((score, bad, s));
+            }
+        }
+        let Some((_, _, s)) = best else { break };
+        out.push(s);
+        for j in topo.child_joints[s].iter().copied().chain(topo.parent_joint[s]) {
+            covered[j] = true;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::{GenerateOptions, generate};
+
+    /// The analytic gradient of the frame cost matches finite differences.
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let topo = Topology::human();
+        let g = generate(&topo, &GenerateOptions { frames: 3, noise_mm: 5.0, noise_deg: 3.0, ..Default::default() });
+        let geom: Vec<JointGeometry> = g
+            .truth
+            .joints
+            .iter()
+            .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
+            .collect();
+        let noise = vec![Noise { translation_m: 0.001, rotation_rad: 0.01 }; topo.segments.len()];
+        let mut solver = FrameSolver::new(&topo, &geom, &noise);
+        let meas: Vec<Option<Isometry3<f64>>> = g.capture.segments.iter().map(|s| s.poses[1]).collect();
+        let used = vec![true; meas.len()];
+        let st = FrameState {
+            root: g.truth.root_poses[1].unwrap(),
+            rotations: g.truth.joints.iter().map(|j| j.relative_rotations[1]).collect(),
+            angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(1).copied().unwrap_or(0.0)).collect(),
+        };
+        solver.forward(&st);
+        let c0 = solver.linearize(&st, &meas, &used, true);
+        let grad: Vec<f64> = solver.g.clone();
+        let n = solver.layout.n;
+        for i in 0..n {
+            let eps = 1e-6;
+            let mut cost = |sign: f64| {
+                let mut s2 = st.clone();
+                solver.g.iter_mut().for_each(|x| *x = 0.0);
+                solver.g[i] = sign * eps;
+                solver.forward(&s2);
+                // apply_step without solving
+                let dx = solver.g.clone();
+                solver.apply(&mut s2, &dx);
+                solver.forward(&s2);
+                solver.linearize(&s2, &meas, &used, false)
+            };
+            let fd = (cost(1.0) - cost(-1.0)) / (2.0 * eps) / 2.0;
+            assert!((fd - grad[i]).abs() < 1e-4 * (1.0 + fd.abs()), "var {i}: fd {fd} analytic {} (c0 {c0})", grad[i]);
+        }
+    }
+}

@@ -1,0 +1,452 @@
+//! Identification of one joint from the measured poses of its two segments.
+//!
+//! The closed-form start is the seed's: the screw axes of the relative displacements (eq. 4,
+//! 10–13) all pass through a spherical joint's centre and all coincide with a revolute joint's
+//! axis. It is then refined over every frame by iteratively reweighted least squares on the
+//! linear design equations `R_rel(f)·v + t_rel(f) = u` (the joint point carried by both
+//! segments) and `R_rel(f)·a_c = a_p` (the axis carried by both):
+//!
+//! * Least squares over all frames rather than the seed's averaging of few-frame solutions,
+//!   because with thousands of noisy frames one well-posed normal system per joint is both
+//!   cheaper and statistically better than averaging many ill-posed small ones.
+//! * Huber then Tukey weights on each frame's residual, so that a swapped marker or a tracker
+//!   glitch gets zero weight instead of pulling the joint.
+//! * The rotation noise inside the design matrix biases the normal matrix by `2σ²·I` per
+//!   segment and frame (errors in variables); that term is subtracted, with σ estimated from
+//!   the capture and capped by what the residuals allow. At small ranges of motion this bias,
+//!   not the noise itself, dominates the plain (SCoRE) estimate.
+
+use super::noise::Noise;
+use super::screw::{nearest_point_to_lines, principal_direction, screw_of};
+use crate::skeleton::JointKind;
+use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Unit, UnitQuaternion, Vector3, Vector6};
+
+/// The measured poses of a joint's parent and child in the frames where both exist.
+pub struct JointSamples {
+    pub frames: Vec<usize>,
+    /// Child pose in the parent's frame, `M_P⁻¹ · M_C`.
+    pub relative: Vec<Isometry3<f64>>,
+    /// The rotation matrices of `relative`, computed once for the many passes over them.
+    pub matrices: Vec<Matrix3<f64>>,
+}
+
+impl JointSamples {
+    pub fn new(frames: Vec<usize>, relative: Vec<Isometry3<f64>>) -> Self {
+        let matrices = relative.iter().map(|r| r.rotation.to_rotation_matrix().into_inner()).collect();
+        JointSamples { frames, relative, matrices }
+    }
+}
+
+/// What the joint estimator found.
+#[derive(Debug, Clone)]
+pub struct JointFit {
+    pub kind: JointKind,
+    /// Joint point in the parent's frame.
+    pub u: Vector3<f64>,
+    /// Joint point in the child's frame.
+    pub v: Vector3<f64>,
+    pub residual_rms_m: f64,
+    /// Frames (capture indices) whose sample the robust fit rejected.
+    pub outlier_frames: Vec<usize>,
+    pub warnings: Vec<String>,
+}
+
+/// Below this rotation range a joint counts as never moved.
+const STILL_DEG: f64 = 0.5;
+/// A revolute axis from less flexion than this gets a warning.
+const FEW_DEG: f64 = 15.0;
+/// A centre whose standard error exceeds this gets a warning.
+const LOOSE_CENTRE_M: f64 = 0.005;
+
+/// Robust weights for residual norms `r`: Huber in the first rounds, Tukey's biweight after.
+/// `median_factor` turns the median norm into σ (1.538 for 3-D, 1.177 for 2-D Gaussians);
+/// `floor` is the smallest σ believed, so noise-free data keeps unit weights.
+fn robust_weights(r: &[f64], round: usize, median_factor: f64, floor: f64) -> Vec<f64> {
+    let mut sorted = r.to_vec();
+    let sigma = (super::noise::median(&mut sorted) / median_factor).max(floor);
+    r.iter()
+        .map(|&x| {
+            let e = x / sigma;
+            if round < 2 {
+                if e <= 3.0 { 1.0 } else { 3.0 / e }
+            } else {
+                let c = 7.0;
+                if e >= c { 0.0 } else { (1.0 - (e / c).powi(2)).powi(2) }
+            }
+        })
+        .collect()
+}
+
+/// The weighted normal system of `u − R_rel·v = t_rel` over the samples.
+struct PointSystem {
+    n: Matrix6<f64>,
+    rhs: Vector6<f64>,
+    wsum: f64,
+}
+
+/// With `A = [I, −R]`: `AᵀA = [I, −R; −Rᵀ, I]` and `Aᵀt = [t; −Rᵀt]`, summed directly.
+fn point_system(s: &JointSamples, w: &[f64]) -> PointSystem {
+    let mut sum_r = Matrix3::zeros();
+    let mut sum_t = Vector3::zeros();
+    let mut sum_rt = Vector3::zeros();
+    let mut wsum = 0.0;
+    for ((rel, r), &wf) in s.relative.iter().zip(&s.matrices).zip(w) {
+        if wf == 0.0 {
+            continue;
+        }
+        let t = rel.translation.vector;
+        sum_r += wf * r;
+        sum_t += wf * t;
+        sum_rt += wf * r.tr_mul(&t);
+        wsum += wf;
+    }
+    let mut n = Matrix6::zeros();
+    n.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * wsum));
+    n.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * wsum));
+    n.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-sum_r));
+    n.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-sum_r.transpose()));
+    let rhs = Vector6::new(sum_t.x, sum_t.y, sum_t.z, -sum_rt.x, -sum_rt.y, -sum_rt.z);
+    PointSystem { n, rhs, wsum }
+}
+
+fn point_residuals(s: &JointSamples, u: &Vector3<f64>, v: &Vector3<f64>) -> Vec<f64> {
+    s.relative.iter().zip(&s.matrices).map(|(rel, r)| (u - r * v - rel.translation.vector).norm()).collect()
+}
+
+/// Subtracts the errors-in-variables term from `sys.n`, with the rotation noise of parent and
+/// child capped so that it explains no more than the residual variance. Halves the correction
+/// until the matrix stays positive definite.
+fn corrected(
+    sys: &PointSystem,
+    noise_p: Noise,
+    noise_c: Noise,
+    u: &Vector3<f64>,
+    v: &Vector3<f64>,
+    var_res: f64,
+) -> Matrix6<f64> {
+    let (sp2, sc2) = (noise_p.rotation_rad.powi(2), noise_c.rotation_rad.powi(2));
+    let trans = noise_p.translation_m.powi(2) + noise_c.translation_m.powi(2);
+    let rot = (2.0 / 3.0) * (sp2 * u.norm_squared() + sc2 * v.norm_squared());
+    // What the residuals leave for rotation noise (per axis).
+    let k2 = if rot > 0.0 { ((var_res - trans) / rot).clamp(0.0, 1.0) } else { 0.0 };
+    let mut scale = k2;
+    loop {
+        let mut m = sys.n;
+        for i in 0..3 {
+            m[(i, i)] -= scale * 2.0 * sp2 * sys.wsum;
+            m[(i + 3, i + 3)] -= scale * 2.0 * sc2 * sys.wsum;
+        }
+        if scale < 1e-3 || m.cholesky().is_some() {
+            return if scale < 1e-3 { sys.n } else { m };
+        }
+        scale *= 0.5;
+    }
+}
+
+fn split(x: &Vector6<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    (x.fixed_rows::<3>(0).into_owned(), x.fixed_rows::<3>(3).into_owned())
+}
+
+fn weighted_var(r: &[f64], w: &[f64], dof: f64) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (x, wf) in r.iter().zip(w) {
+        num += wf * x * x;
+        den += wf;
+    }
+    if den <= dof { 0.0 } else { num / (3.0 * den - dof) }
+}
+
+fn rms(r: &[f64], w: &[f64]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (x, wf) in r.iter().zip(w) {
+        if *wf > 0.0 {
+            num += x * x;
+            den += 1.0;
+        }
+    }
+    if den == 0.0 { 0.0 } else { (num / den).sqrt() }
+}
+
+/// Frame pairs for the closed form: each frame with the one a third of the capture later, so
+/// that an outlier spoils only two displacements and the pairs span the motion.
+fn pair_screws(s: &JointSamples) -> Vec<super::screw::Screw> {
+    let n = s.relative.len();
+    let stride = (n / 3).max(1);
+    // A start needs no more than a few hundred displacements.
+    let every = (n / 400).max(1);
+    (0..n)
+        .step_by(every)
+        .filter_map(|i| {
+            let j = (i + stride) % n;
+            if i == j {
+                return None;
+            }
+            screw_of(&(s.relative[j] * s.relative[i].inverse()))
+        })
+        .collect()
+}
+
+/// The largest angle between any inlier relative rotation and the first inlier one, in degrees.
+fn rotation_range_deg(s: &JointSamples, w: &[f64]) -> f64 {
+    let mut first: Option<UnitQuaternion<f64>> = None;
+    let mut range: f64 = 0.0;
+    for (rel, &wf) in s.relative.iter().zip(w) {
+        if wf == 0.0 {
+            continue;
+        }
+        match first {
+            None => first = Some(rel.rotation),
+            Some(q) => range = range.max(q.angle_to(&rel.rotation)),
+        }
+    }
+    range.to_degrees()
+}
+
+fn outliers(s: &JointSamples, w: &[f64]) -> Vec<usize> {
+    s.frames.iter().zip(w).filter(|(_, wf)| **wf == 0.0).map(|(f, _)| *f).collect()
+}
+
+/// Mean child-frame translation: where a joint that never moved is put (the child's origin).
+fn still_joint(s: &JointSamples, w: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
+    let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+    for (rel, &wf) in s.relative.iter().zip(w) {
+        if wf > 0.0 {
+            sum += rel.translation.vector;
+            n += 1.0;
+        }
+    }
+    (if n > 0.0 { sum / n } else { Vector3::zeros() }, Vector3::zeros())
+}
+
+/// Solves a spherical joint: the centre `u` (parent frame) and `v` (child frame).
+pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: Noise, noise_c: Noise) -> JointFit {
+    let n = s.relative.len();
+    let mut warnings = Vec::new();
+    // Closed form: the screw axes of the displacements meet at the centre.
+    let lines: Vec<_> =
+        pair_screws(s).iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
+    let mean_t = s.relative.iter().map(|r| r.translation.vector).sum::<Vector3<f64>>() / n as f64;
+    let (mut u, _) = nearest_point_to_lines(&lines, &mean_t).unwrap_or((mean_t, 0.0));
+    let mut v =
+        s.relative.iter().map(|r| r.inverse() * nalgebra::Point3::from(u)).map(|p| p.coords).sum::<Vector3<f64>>()
+            / n as f64;
+
+    let mut w = vec![1.0; n];
+    let mut normal = Matrix6::identity();
+    for round in 0..8 {
+        let r = point_residuals(s, &u, &v);
+        w = robust_weights(&r, round, 1.538, 1e-6);
+        let sys = point_system(s, &w);
+        let var_res = weighted_var(&r, &w, 6.0);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, var_res);
+        let Some(x) = normal.lu().solve(&sys.rhs) else { break };
+        let (nu, nv) = split(&x);
+        let step = (nu - u).norm() + (nv - v).norm();
+        u = nu;
+        v = nv;
+        if step < 1e-9 && round >= 3 {
+            break;
+        }
+    }
+    let r = point_residuals(s, &u, &v);
+    let range = rotation_range_deg(s, &w);
+    let var_res = weighted_var(&r, &w, 6.0);
+    let wsum: f64 = w.iter().sum();
+    let lambda_min = SymmetricEigen::new(normal).eigenvalues.min().max(1e-300);
+    let centre_sigma = (var_res / lambda_min).sqrt();
+    if range < STILL_DEG {
+        (u, v) = still_joint(s, &w);
+        warnings.push(format!(
+            "{name}: the joint never moved (rotation range {range:.2} degrees): it is placed at the origin of segment {child_name}"
+        ));
+    } else if centre_sigma > LOOSE_CENTRE_M && wsum > 6.0 {
+        warnings.push(format!(
+            "{name}: the centre is poorly determined (uncertainty {:.1} mm, rotation range {range:.0} degrees); move the joint more",
+            centre_sigma * 1e3
+        ));
+    }
+    JointFit {
+        kind: JointKind::Spherical,
+        residual_rms_m: rms(&r, &w),
+        outlier_frames: outliers(s, &w),
+        u,
+        v,
+        warnings,
+    }
+}
+
+/// The twist angle of `q` about the unit `axis` (swing-twist decomposition), in (−π, π].
+pub fn twist_about(q: &UnitQuaternion<f64>, axis: &Vector3<f64>) -> f64 {
+    let p = q.imag().dot(axis);
+    let a = 2.0 * p.atan2(q.w);
+    super::super::skeleton::wrap_angle(a)
+}
+
+/// A right-handed frame whose x axis is `x` and whose y axis is `y_hint` made perpendicular.
+pub fn frame_with_x(x: &Vector3<f64>, y_hint: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let x = x.normalize();
+    let mut y = y_hint - x * x.dot(y_hint);
+    if y.norm() < 1e-6 {
+        let other = if x.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        y = other - x * x.dot(&other);
+    }
+    let y = y.normalize();
+    let z = x.cross(&y);
+    UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]))
+}
+
+/// Solves a revolute joint: axis in both frames and the point by SPEC's convention, the point
+/// on the axis nearest `previous_point` (the previous joint's point, in the parent's frame),
+/// unless the motion also turns about other axes and so determines a centre.
+pub fn fit_revolute(
+    name: &str,
+    child_name: &str,
+    s: &JointSamples,
+    noise_p: Noise,
+    noise_c: Noise,
+    previous_point: &Vector3<f64>,
+) -> JointFit {
+    let n = s.relative.len();
+    let mut warnings = Vec::new();
+    // Closed form: the screw axes of the displacements all are the joint axis.
+    let screws = pair_screws(s);
+    let dirs: Vec<_> = screws.iter().map(|sc| (sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
+    let mut a_p = principal_direction(&dirs).map(Unit::into_inner).unwrap_or_else(Vector3::x);
+    let mut a_c = s
+        .relative
+        .iter()
+        .map(|r| {
+            let c = r.rotation.inverse() * a_p;
+            c
+        })
+        .sum::<Vector3<f64>>()
+        .try_normalize(1e-12)
+        .unwrap_or_else(Vector3::x);
+
+    // Axis refinement: the smallest eigenvector of Σ w [I, −Rᵀ; −R, I] over (a_c, a_p).
+    let mut w_axis = vec![1.0; n];
+    for round in 0..8 {
+        let r: Vec<f64> = s.matrices.iter().map(|rm| (rm * a_c - a_p).norm()).collect();
+        w_axis = robust_weights(&r, round, 1.177, 1e-6);
+        // With A = [R, −I]: AᵀA = [I, −Rᵀ; −R, I].
+        let mut sum_r = Matrix3::zeros();
+        let mut wsum = 0.0;
+        for (rm, &wf) in s.matrices.iter().zip(&w_axis) {
+            sum_r += wf * rm;
+            wsum += wf;
+        }
+        let mut m = Matrix6::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * wsum));
+        m.fixed_view_mut::<3, 3>(3, 3).copy_from(&(Matrix3::identity() * wsum));
+        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-sum_r.transpose()));
+        m.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-sum_r));
+        let eig = SymmetricEigen::new(m);
+        let k = eig.eigenvalues.imin();
+        let e = eig.eigenvectors.column(k).into_owned();
+        let (c, p) = split(&e);
+        let (Some(c), Some(p)) = (c.try_normalize(1e-12), p.try_normalize(1e-12)) else { break };
+        let sign = if p.dot(&a_p) < 0.0 { -1.0 } else { 1.0 };
+        let step = (sign * p - a_p).norm();
+        a_p = sign * p;
+        a_c = sign * c;
+        if step < 1e-10 && round >= 3 {
+            break;
+        }
+    }
+    // Joint frames with x on the axis; the zero angle sits near the first sample.
+    let b_p = frame_with_x(&a_p, &(s.relative[0].rotation * Vector3::y()));
+    let b_c = frame_with_x(&a_c, &(s.relative[0].rotation.inverse() * (b_p * Vector3::y())));
+    let zero = b_p * b_c.inverse();
+    let angles: Vec<f64> = s.relative.iter().map(|rel| twist_about(&(rel.rotation * zero.inverse()), &a_p)).collect();
+    let off_axis: Vec<f64> = s
+        .relative
+        .iter()
+        .zip(&angles)
+        .map(|(rel, &th)| {
+            (UnitQuaternion::from_axis_angle(&Unit::new_unchecked(a_p), th) * zero).angle_to(&rel.rotation)
+        })
+        .collect();
+
+    // The point: the same corrected system as a spherical joint, with the direction along the
+    // axis (n = [a_p; a_c], which a pure hinge leaves free) fixed by a constraint.
+    let nvec = Vector6::new(a_p.x, a_p.y, a_p.z, a_c.x, a_c.y, a_c.z);
+    let mut u = nearest_point_to_lines(
+        &screws.iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect::<Vec<_>>(),
+        previous_point,
+    )
+    .map(|(p, _)| p)
+    .unwrap_or(*previous_point);
+    let mut v =
+        s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>() / n as f64;
+    let mut w = w_axis.clone();
+    let mut normal = Matrix6::identity();
+    let mut rhs = Vector6::zeros();
+    for round in 0..8 {
+        let r = point_residuals(s, &u, &v);
+        let w_pos = robust_weights(&r, round, 1.538, 1e-6);
+        w = w_pos.iter().zip(&w_axis).map(|(a, b)| a.min(*b)).collect();
+        let sys = point_system(s, &w);
+        let var_res = weighted_var(&r, &w, 5.0);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, var_res);
+        rhs = sys.rhs;
+        let mut kkt = SMatrix::<f64, 7, 7>::zeros();
+        kkt.fixed_view_mut::<6, 6>(0, 0).copy_from(&normal);
+        kkt.fixed_view_mut::<6, 1>(0, 6).copy_from(&nvec);
+        kkt.fixed_view_mut::<1, 6>(6, 0).copy_from(&nvec.transpose());
+        let mut b = SVector::<f64, 7>::zeros();
+        b.fixed_rows_mut::<6>(0).copy_from(&rhs);
+        let Some(x) = kkt.lu().solve(&b) else { break };
+        let (nu, nv) = split(&x.fixed_rows::<6>(0).into_owned());
+        let step = (nu - u).norm() + (nv - v).norm();
+        u = nu;
+        v = nv;
+        if step < 1e-9 && round >= 3 {
+            break;
+        }
+    }
+    // Does the motion fix the point along the axis? Only if it turns about other axes by more
+    // than the noise explains, and the system then pins the point to within 2 mm.
+    let r = point_residuals(s, &u, &v);
+    let var_res = weighted_var(&r, &w, 5.0);
+    let inlier_off: Vec<f64> = off_axis.iter().zip(&w).filter(|(_, wf)| **wf > 0.0).map(|(o, _)| *o).collect();
+    let off_rms = (inlier_off.iter().map(|o| o * o).sum::<f64>() / inlier_off.len().max(1) as f64).sqrt();
+    let noise_off = (2.0 * (noise_p.rotation_rad.powi(2) + noise_c.rotation_rad.powi(2))).sqrt();
+    let excess_off = (off_rms.powi(2) - noise_off.powi(2)).max(0.0).sqrt();
+    let curvature = nvec.dot(&(normal * nvec)) / 2.0;
+    let along_sigma = if curvature > 0.0 { (var_res / curvature).sqrt() } else { f64::INFINITY };
+    let determines_centre = excess_off > 1f64.to_radians() && along_sigma < 0.002;
+    let s_along = if determines_centre {
+        normal.lu().solve(&rhs).map(|x| nvec.dot(&x) / 2.0).unwrap_or(0.0)
+    } else {
+        a_p.dot(&(previous_point - u))
+    };
+    u += s_along * a_p;
+    v += s_along * a_c;
+    if excess_off > 3f64.to_radians() {
+        warnings.push(format!(
+            "{name}: the capture also turns about other axes (RMS {:.1} degrees off the hinge); a revolute joint cannot follow it",
+            off_rms.to_degrees()
+        ));
+    }
+
+    let inlier_angles: Vec<f64> = angles.iter().zip(&w).filter(|(_, wf)| **wf > 0.0).map(|(a, _)| *a).collect();
+    let lo = inlier_angles.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = inlier_angles.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let range = if hi >= lo { (hi - lo).to_degrees() } else { 0.0 };
+    let mut kind = JointKind::Revolute { axis_in_parent: a_p, axis_in_child: a_c, zero_rotation: zero };
+    if range < STILL_DEG {
+        (u, v) = still_joint(s, &w);
+        let q = s.relative[0].rotation;
+        let a_c = Vector3::x();
+        let a_p = q * a_c;
+        kind = JointKind::Revolute { axis_in_parent: a_p, axis_in_child: a_c, zero_rotation: q };
+        warnings.push(format!(
+            "{name}: the joint never moved (flexion range {range:.2} degrees): it is placed at the origin of segment {child_name} with the axis along that segment's x axis"
+        ));
+    } else if range < FEW_DEG {
+        warnings.push(format!(
+            "{name}: the axis is poorly determined (flexion range {range:.0} degrees); move the joint more"
+        ));
+    }
+    JointFit { kind, residual_rms_m: rms(&r, &w), outlier_frames: outliers(s, &w), u, v, warnings }
+}

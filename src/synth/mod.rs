@@ -1,0 +1,415 @@
+//! Synthesis: from a capture and a topology to a solved [`Skeleton`].
+//!
+//! 1. Each segment's measurement noise is estimated from the capture ([`noise`]).
+//! 2. Joint by joint, outward from the root, the joint's geometry is identified from the
+//!    relative displacements of its two measured segments: the seed's dual-quaternion closed
+//!    form, refined robustly over all frames ([`joint`], [`screw`]). Each joint is isolated by
+//!    the measured pose of its parent segment, which is the product of the solved joints
+//!    before it up to the fit residual; using the measurement keeps one joint's error from
+//!    leaking into the next.
+//! 3. Every frame is then solved over the whole tree at once ([`frames`]): root pose and all
+//!    joint angles, weighted by each segment's noise, with glitches left out.
+
+pub mod frames;
+pub mod joint;
+pub mod noise;
+pub mod screw;
+
+use crate::capture::Capture;
+use crate::error::{Error, Location, Result};
+use crate::skeleton::{JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint};
+use crate::topology::{JointType, Topology};
+use frames::{FrameSolver, FrameState, JointGeometry};
+use joint::JointSamples;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use noise::Noise;
+
+/// Options of [`solve`].
+#[derive(Debug, Clone, Default)]
+pub struct SolveOptions {
+    /// The frame whose pose is the rest pose and the zero of all angles.
+    pub reference_frame: usize,
+}
+
+/// Samples a joint needs at the least: a spherical centre is fixed by two displacements with
+/// different axes (three frames), a revolute axis by one displacement (two frames).
+fn min_frames(kind: JointType) -> usize {
+    match kind {
+        JointType::Spherical => 3,
+        JointType::Revolute => 2,
+    }
+}
+
+/// Frame numbers as short ranges: `3, 10–14, 20`, at most `max` items.
+pub fn frame_ranges(frames: &[usize], max: usize) -> String {
+    let mut items = Vec::new();
+    let mut i = 0;
+    while i < frames.len() {
+        let mut j = i;
+        while j + 1 < frames.len() && frames[j + 1] == frames[j] + 1 {
+            j += 1;
+        }
+        items.push(if j > i { format!("{}–{}", frames[i], frames[j]) } else { frames[i].to_string() });
+        i = j + 1;
+    }
+    let more = items.len() > max;
+    items.truncate(max);
+    let mut s = items.join(", ");
+    if more {
+        s.push_str(", …");
+    }
+    s
+}
+
+/// Solves the skeleton of `topo` from `capture`.
+pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<Skeleton> {
+    let path = &capture.source;
+    let nf = capture.frame_count;
+    if opts.reference_frame >= nf {
+        return Err(Error::input(
+            path,
+            Location::field("reference_frame").with_frame(opts.reference_frame),
+            format!("the reference frame is past the end: the capture has {nf} frames (0–{})", nf - 1),
+        ));
+    }
+    // The measured poses in topology order.
+    let mut meas: Vec<&[Option<Isometry3<f64>>]> = Vec::with_capacity(topo.segments.len());
+    for name in &topo.segments {
+        let Some(track) = capture.segment(name) else {
+            let have: Vec<&str> = capture.segments.iter().map(|s| s.name.as_str()).collect();
+            return Err(Error::input(
+                path,
+                Location::segment(name),
+                format!("missing: topology {} needs it; the file has {}", topo.source, have.join(", ")),
+            ));
+        };
+        meas.push(&track.poses);
+    }
+    let noise: Vec<Noise> = meas.iter().map(|m| noise::estimate(m)).collect();
+    let mut warnings = Vec::new();
+
+    // Joint by joint, outward from the root.
+    let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
+    for (j, tj) in topo.joints.iter().enumerate() {
+        let (mut frames, mut relative) = (Vec::new(), Vec::new());
+        for f in 0..nf {
+            if let (Some(p), Some(c)) = (&meas[tj.parent][f], &meas[tj.child][f]) {
+                frames.push(f);
+                relative.push(p.inverse() * c);
+            }
+        }
+        let samples = JointSamples::new(frames, relative);
+        let need = min_frames(tj.kind);
+        if samples.frames.len() < need {
+            return Err(Error::unsolvable(
+                path,
+                Location::joint(&tj.name),
+                format!(
+                    "{} frames have both {} and {} measured; a {} joint needs at least {need}",
+                    samples.frames.len(),
+                    topo.segments[tj.parent],
+                    topo.segments[tj.child],
+                    tj.kind.name()
+                ),
+            ));
+        }
+        let child_name = &topo.segments[tj.child];
+        let fit = match tj.kind {
+            JointType::Spherical => {
+                joint::fit_spherical(&tj.name, child_name, &samples, noise[tj.parent], noise[tj.child])
+            }
+            JointType::Revolute => {
+                let previous = topo.previous_joint(j).map(|p| fits[p].v).unwrap_or_else(Vector3::zeros);
+                joint::fit_revolute(&tj.name, child_name, &samples, noise[tj.parent], noise[tj.child], &previous)
+            }
+        };
+        warnings.extend(fit.warnings.iter().cloned());
+        fits.push(fit);
+    }
+    let geom: Vec<JointGeometry> =
+        fits.iter().map(|f| JointGeometry { kind: f.kind.clone(), u: f.u, v: f.v }).collect();
+
+    let motion = solve_frames(topo, &geom, &meas, &noise, &fits, nf);
+
+    // Segment fit statistics and warnings on gaps and outliers.
+    let ns = topo.segments.len();
+    let mut segment_fit = vec![SegmentFit::default(); ns];
+    let mut sums = vec![(0.0f64, 0.0f64); ns];
+    for f in 0..nf {
+        for s in 0..ns {
+            if motion.used[s][f] {
+                let (dp, dr) = motion.errors[f * ns + s];
+                sums[s].0 += dp * dp;
+                sums[s].1 += dr * dr;
+                segment_fit[s].samples += 1;
+            }
+        }
+    }
+    for s in 0..topo.segments.len() {
+        let fit = &mut segment_fit[s];
+        if fit.samples > 0 {
+            fit.position_rms_m = (sums[s].0 / fit.samples as f64).sqrt();
+            fit.orientation_rms_deg = (sums[s].1 / fit.samples as f64).sqrt().to_degrees();
+        }
+        let outliers: Vec<usize> = (0..nf).filter(|&f| motion.outlier[s][f]).collect();
+        fit.outliers = outliers.len();
+        if !outliers.is_empty() {
+            warnings.push(format!(
+                "{}: {} samples treated as outliers and left out (frames {})",
+                topo.segments[s],
+                outliers.len(),
+                frame_ranges(&outliers, 6)
+            ));
+        }
+        let missing: Vec<usize> = (0..nf).filter(|&f| meas[s][f].is_none()).collect();
+        if !missing.is_empty() {
+            warnings.push(format!(
+                "{}: not measured in {} frames ({}); filled from the rest of the skeleton and by interpolation",
+                topo.segments[s],
+                missing.len(),
+                frame_ranges(&missing, 6)
+            ));
+        }
+    }
+    let unsolved: Vec<usize> = (0..nf).filter(|&f| motion.root[f].is_none()).collect();
+    if !unsolved.is_empty() {
+        warnings.push(format!(
+            "{} frames could not be solved: no segment measured ({})",
+            unsolved.len(),
+            frame_ranges(&unsolved, 6)
+        ));
+    }
+
+    let joints: Vec<SolvedJoint> = topo
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, tj)| SolvedJoint {
+            name: tj.name.clone(),
+            parent: tj.parent,
+            child: tj.child,
+            chain: topo.chain_of(j).to_owned(),
+            kind: fits[j].kind.clone(),
+            center_in_parent: fits[j].u,
+            center_in_child: fits[j].v,
+            residual_rms_m: fits[j].residual_rms_m,
+            relative_rotations: motion.rotations[j].clone(),
+            hinge_angles: match fits[j].kind {
+                JointKind::Revolute { .. } => motion.angles[j].clone(),
+                JointKind::Spherical => Vec::new(),
+            },
+        })
+        .collect();
+    let ends = topo
+        .chains
+        .iter()
+        .map(|c| SolvedEnd {
+            segment: c.end_segment,
+            chain: c.name.clone(),
+            point_in_segment: topo.end_points[c.end_segment],
+        })
+        .collect();
+    Ok(Skeleton {
+        topology: topo.clone(),
+        frame_rate: capture.frame_rate,
+        frame_count: nf,
+        reference_frame: opts.reference_frame,
+        joints,
+        ends,
+        root_poses: motion.root,
+        segment_fit,
+        warnings,
+    })
+}
+
+/// A state to start from before any frame was solved: each joint's first measured relative
+/// rotation, the first measured root pose.
+fn first_state(topo: &Topology, geom: &[JointGeometry], meas: &[&[Option<Isometry3<f64>>]]) -> FrameState {
+    let nf = meas[0].len();
+    let mut st = FrameState {
+        root: meas[0].iter().flatten().next().copied().unwrap_or_else(Isometry3::identity),
+        rotations: Vec::with_capacity(topo.joints.len()),
+        angles: vec![0.0; topo.joints.len()],
+    };
+    for (j, tj) in topo.joints.iter().enumerate() {
+        let rel = (0..nf)
+            .find_map(|f| match (&meas[tj.parent][f], &meas[tj.child][f]) {
+                (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
+                _ => None,
+            })
+            .unwrap_or_else(UnitQuaternion::identity);
+        match &geom[j].kind {
+            JointKind::Spherical => st.rotations.push(rel),
+            JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                let a = joint::twist_about(&(rel * zero_rotation.inverse()), axis_in_parent);
+                st.angles[j] = a;
+                st.rotations.push(
+                    UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), a) * zero_rotation,
+                );
+            }
+        }
+    }
+    st
+}
+
+/// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
+fn solve_frames(
+    topo: &Topology,
+    geom: &[JointGeometry],
+    meas: &[&[Option<Isometry3<f64>>]],
+    noise: &[Noise],
+    fits: &[joint::JointFit],
+    nf: usize,
+) -> frames::Motion {
+    let ns = topo.segments.len();
+    let nj = topo.joints.len();
+    // flagged[f * nj + j]: joint j's two segments disagree in frame f.
+    let mut flagged = vec![false; nf * nj];
+    for (j, fit) in fits.iter().enumerate() {
+        for &f in &fit.outlier_frames {
+            flagged[f * nj + j] = true;
+        }
+    }
+    let mut motion = frames::Motion {
+        root: vec![None; nf],
+        rotations: vec![vec![UnitQuaternion::identity(); nf]; nj],
+        angles: vec![vec![0.0; nf]; nj],
+        observed: vec![vec![false; nf]; nj],
+        used: vec![vec![false; nf]; ns],
+        outlier: vec![vec![false; nf]; ns],
+        errors: vec![(0.0, 0.0); nf * ns],
+    };
+    let mut solver = FrameSolver::new(topo, geom, noise);
+    let mut held = first_state(topo, geom, meas);
+    let mut st = held.clone();
+    let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
+    let mut measured = vec![false; ns];
+    let mut used = vec![false; ns];
+    let mut cost = vec![0.0; nf * ns];
+    let store = |f: usize, st: &FrameState, used: &[bool], motion: &mut frames::Motion| {
+        motion.root[f] = Some(st.root);
+        for j in 0..nj {
+            motion.rotations[j][f] = st.rotations[j];
+            motion.angles[j][f] = st.angles[j];
+        }
+        for s in 0..ns {
+            motion.used[s][f] = used[s];
+        }
+    };
+    for f in 0..nf {
+        for s in 0..ns {
+            frame_meas[s] = meas[s][f];
+            measured[s] = frame_meas[s].is_some();
+        }
+        used.copy_from_slice(&measured);
+        let flags = &flagged[f * nj..(f + 1) * nj];
+        if flags.iter().any(|&x| x) {
+            for s in frames::blame(topo, &measured, flags) {
+                used[s] = false;
+                motion.outlier[s][f] = true;
+            }
+        }
+        if solver.initial_state(&frame_meas, &used, &held, &mut st) {
+            cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
+            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            store(f, &st, &used, &mut motion);
+            held.clone_from(&st);
+        }
+    }
+    // Second look: a used sample far outside its segment's usual residual is a glitch the
+    // joint fits did not see; leave it out and solve that frame again.
+    let mut typical = vec![0.0; ns];
+    for (s, t) in typical.iter_mut().enumerate() {
+        let mut e: Vec<f64> = (0..nf).filter(|&f| motion.used[s][f]).map(|f| cost[f * ns + s]).collect();
+        *t = noise::median(&mut e);
+    }
+    for f in 0..nf {
+        if motion.root[f].is_none() {
+            continue;
+        }
+        let mut changed = false;
+        for s in 0..ns {
+            used[s] = motion.used[s][f];
+            if used[s] && cost[f * ns + s] > (25.0 * typical[s]).max(100.0) {
+                used[s] = false;
+                changed = true;
+            }
+        }
+        if !changed || !used.iter().any(|&u| u) {
+            continue;
+        }
+        for s in 0..ns {
+            frame_meas[s] = meas[s][f];
+        }
+        held.root = motion.root[f].unwrap();
+        for j in 0..nj {
+            held.rotations[j] = motion.rotations[j][f];
+            held.angles[j] = motion.angles[j][f];
+        }
+        if solver.initial_state(&frame_meas, &used, &held, &mut st) {
+            solver.fit(&mut st, &frame_meas, &used);
+            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            for s in 0..ns {
+                if motion.used[s][f] && !used[s] {
+                    motion.outlier[s][f] = true;
+                }
+            }
+            store(f, &st, &used, &mut motion);
+        }
+    }
+    for f in 0..nf {
+        if motion.root[f].is_some() {
+            for s in 0..ns {
+                used[s] = motion.used[s][f];
+            }
+            for j in 0..nj {
+                motion.observed[j][f] = solver.observed(j, &used);
+            }
+        }
+    }
+    fill_unobserved(geom, &mut motion);
+    motion
+}
+
+/// Interpolates each joint's motion across the frames where nothing beyond it was measured
+/// (linear in angle, spherical-linear in rotation); holds the nearest value at the ends.
+fn fill_unobserved(geom: &[JointGeometry], motion: &mut frames::Motion) {
+    for (j, g) in geom.iter().enumerate() {
+        let obs = &motion.observed[j];
+        let nf = obs.len();
+        let known: Vec<usize> = (0..nf).filter(|&f| obs[f]).collect();
+        if known.is_empty() || known.len() == nf {
+            continue;
+        }
+        let mut k = 0;
+        for f in 0..nf {
+            if obs[f] {
+                continue;
+            }
+            while k + 1 < known.len() && known[k + 1] < f {
+                k += 1;
+            }
+            let (a, b) = if f < known[0] {
+                (known[0], known[0])
+            } else if f > *known.last().unwrap() {
+                (*known.last().unwrap(), *known.last().unwrap())
+            } else {
+                (known[k], known[k + 1])
+            };
+            let t = if b > a { (f - a) as f64 / (b - a) as f64 } else { 0.0 };
+            match &g.kind {
+                JointKind::Spherical => {
+                    let (qa, qb) = (motion.rotations[j][a], motion.rotations[j][b]);
+                    motion.rotations[j][f] = qa.try_slerp(&qb, t, 1e-9).unwrap_or(qa);
+                }
+                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let th = motion.angles[j][a] * (1.0 - t) + motion.angles[j][b] * t;
+                    motion.angles[j][f] = th;
+                    motion.rotations[j][f] =
+                        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
+                            * zero_rotation;
+                }
+            }
+        }
+    }
+}

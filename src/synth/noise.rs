@@ -1,0 +1,100 @@
+//! Per-segment measurement noise, estimated from the capture itself.
+//!
+//! Marker-cluster and tracker noise is white from frame to frame while body motion is smooth,
+//! so the fourth difference `x[i-2] - 4x[i-1] + 6x[i] - 4x[i+1] + x[i+2]` removes the motion
+//! (up to its fourth derivative times dt⁴) and keeps 70σ² of noise variance. The median of its
+//! absolute value makes the estimate indifferent to the odd glitch.
+
+use nalgebra::{Isometry3, Vector3};
+
+/// The noise of one segment's measured poses: standard deviation per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// Translation noise of the segment origin, in metres.
+    pub translation_m: f64,
+    /// Rotation noise (per axis of the rotation vector), in radians.
+    pub rotation_rad: f64,
+}
+
+/// Below these the estimate is treated as noise-free data; they keep weights finite.
+pub const MIN_TRANSLATION_M: f64 = 1e-5;
+pub const MIN_ROTATION_RAD: f64 = 1e-5;
+
+impl Noise {
+    /// The floor used where the capture is too short to estimate anything.
+    pub const FLOOR: Noise = Noise { translation_m: MIN_TRANSLATION_M, rotation_rad: MIN_ROTATION_RAD };
+}
+
+/// Estimates the noise of one segment's poses; `Noise::FLOOR` when fewer than 8 windows of
+/// five consecutive measured frames exist.
+pub fn estimate(poses: &[Option<Isometry3<f64>>]) -> Noise {
+    let mut dt = Vec::new();
+    let mut dr = Vec::new();
+    // A few thousand windows pin a median to about a percent; more only cost time.
+    let every = (poses.len() / 3000).max(1);
+    for w in poses.windows(5).step_by(every) {
+        let [Some(a), Some(b), Some(c), Some(d), Some(e)] = [w[0], w[1], w[2], w[3], w[4]] else {
+            continue;
+        };
+        let t = a.translation.vector - 4.0 * b.translation.vector + 6.0 * c.translation.vector
+            - 4.0 * d.translation.vector
+            + e.translation.vector;
+        let rel =
+            |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * c.rotation.inverse())) };
+        let r = rel(&a) - 4.0 * rel(&b) - 4.0 * rel(&d) + rel(&e);
+        dt.extend(t.iter().map(|v| v.abs()));
+        dr.extend(r.iter().map(|v| v.abs()));
+    }
+    if dt.len() < 24 {
+        return Noise::FLOOR;
+    }
+    // median(|N(0, 70σ²)|) = 0.6745 · √70 · σ
+    let k = 0.674_489_75 * 70f64.sqrt();
+    Noise {
+        translation_m: (median(&mut dt) / k).max(MIN_TRANSLATION_M),
+        rotation_rad: (median(&mut dr) / k).max(MIN_ROTATION_RAD),
+    }
+}
+
+/// The median of `v` (reordered in place); 0 for an empty slice.
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    *m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn recovers_white_noise_on_smooth_motion() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let n_t = Normal::new(0.0, 0.001).unwrap();
+        let n_r = Normal::new(0.0, 0.5f64.to_radians()).unwrap();
+        let poses: Vec<_> = (0..3000)
+            .map(|i| {
+                let t = i as f64 / 60.0;
+                let truth = Isometry3::from_parts(
+                    Translation3::new(t.sin(), 1.0 + 0.2 * (2.0 * t).cos(), t),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(t.sin(), 0.5 * t, 0.3 * t.cos())),
+                );
+                let noise = UnitQuaternion::from_scaled_axis(Vector3::from_fn(|_, _| n_r.sample(&mut rng)));
+                let shift = Vector3::from_fn(|_, _| n_t.sample(&mut rng));
+                Some(Isometry3::from_parts(
+                    Translation3::from(truth.translation.vector + shift),
+                    noise * truth.rotation,
+                ))
+            })
+            .collect();
+        let n = estimate(&poses);
+        assert!((n.translation_m / 0.001 - 1.0).abs() < 0.06, "{n:?}");
+        assert!((n.rotation_rad / 0.5f64.to_radians() - 1.0).abs() < 0.06, "{n:?}");
+    }
+}

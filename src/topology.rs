@@ -1,0 +1,385 @@
+//! The joint tree: segments connected by spherical and revolute joints, with the built-in
+//! skeletons `human` (the seed's five chains from the chest) and `human-pelvis`.
+
+use crate::error::{Error, Location, Result};
+use nalgebra::Vector3;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+/// The kind of a joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointType {
+    /// Three rotational degrees of freedom about a point (the joint centre).
+    Spherical,
+    /// One rotational degree of freedom about an axis.
+    Revolute,
+}
+
+impl JointType {
+    /// The name used in topology files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            JointType::Spherical => "spherical",
+            JointType::Revolute => "revolute",
+        }
+    }
+}
+
+/// One joint of the tree; `parent` and `child` index [`Topology::segments`].
+#[derive(Debug, Clone)]
+pub struct TopoJoint {
+    pub name: String,
+    pub kind: JointType,
+    pub parent: usize,
+    pub child: usize,
+    /// The chain name the topology gives this joint, if any.
+    pub chain: Option<String>,
+}
+
+/// A serial chain from the root to a leaf segment.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    pub name: String,
+    /// Joint indices, root outward.
+    pub joints: Vec<usize>,
+    /// The chain's last segment (a leaf).
+    pub end_segment: usize,
+}
+
+/// A validated joint tree. Segments are ordered parents before children (the root first) and
+/// so are joints; joint `j` moves segment `joints[j].child`.
+#[derive(Debug, Clone)]
+pub struct Topology {
+    /// Where the topology came from (`human`, `human-pelvis` or a file), for messages.
+    pub source: String,
+    pub segments: Vec<String>,
+    pub joints: Vec<TopoJoint>,
+    /// For each segment, the joint that attaches it to its parent (`None` for the root).
+    pub parent_joint: Vec<Option<usize>>,
+    /// For each segment, the joints that hang from it.
+    pub child_joints: Vec<Vec<usize>>,
+    /// For each leaf segment, the chain's end point in that segment's frame, in metres.
+    pub end_points: Vec<Vector3<f64>>,
+    pub chains: Vec<Chain>,
+}
+
+/// A joint as written in a topology description, before validation.
+struct JointSpec {
+    name: String,
+    kind: JointType,
+    parent: String,
+    child: String,
+    chain: Option<String>,
+}
+
+fn spec(name: &str, kind: JointType, parent: &str, child: &str, chain: Option<&str>) -> JointSpec {
+    JointSpec { name: name.into(), kind, parent: parent.into(), child: child.into(), chain: chain.map(str::to_owned) }
+}
+
+fn limb_specs(root: &str, hips_on: &str) -> Vec<JointSpec> {
+    use JointType::{Revolute as R, Spherical as S};
+    let mut v = vec![spec("neck", S, root, "head", Some("head"))];
+    for side in ["left", "right"] {
+        let arm = format!("{side}_arm");
+        let leg = format!("{side}_leg");
+        let a = Some(arm.as_str());
+        let l = Some(leg.as_str());
+        let s = |x: &str| format!("{side}_{x}");
+        v.push(spec(&s("shoulder"), S, root, &s("upper_arm"), a));
+        v.push(spec(&s("elbow"), R, &s("upper_arm"), &s("forearm"), a));
+        v.push(spec(&s("wrist"), R, &s("forearm"), &s("hand"), a));
+        v.push(spec(&s("hip"), S, hips_on, &s("thigh"), l));
+        v.push(spec(&s("knee"), R, &s("thigh"), &s("shank"), l));
+        v.push(spec(&s("ankle"), R, &s("shank"), &s("foot"), l));
+    }
+    v
+}
+
+impl Topology {
+    /// The seed's skeleton: root `chest`; neck (S); arms and legs S-R-R.
+    pub fn human() -> Topology {
+        Self::build("human".into(), "chest", limb_specs("chest", "chest"), Vec::new(), Path::new("human"))
+            .expect("the built-in topology is valid")
+    }
+
+    /// `human` with root `pelvis`, a spherical `spine` joint to the chest, hips on the pelvis.
+    pub fn human_pelvis() -> Topology {
+        let mut joints = vec![spec("spine", JointType::Spherical, "pelvis", "chest", None)];
+        joints.extend(limb_specs("chest", "pelvis"));
+        Self::build("human-pelvis".into(), "pelvis", joints, Vec::new(), Path::new("human-pelvis"))
+            .expect("the built-in topology is valid")
+    }
+
+    /// `human`, `human-pelvis`, or the path of a topology file.
+    pub fn from_arg(arg: &str) -> Result<Topology> {
+        match arg {
+            "human" => Ok(Self::human()),
+            "human-pelvis" => Ok(Self::human_pelvis()),
+            path => Self::read(Path::new(path)),
+        }
+    }
+
+    /// Reads a topology file: `{ "root": ..., "joints": [ {name, type, parent, child}, ... ] }`.
+    pub fn read(path: &Path) -> Result<Topology> {
+        let text = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
+        let value: Value = serde_json::from_slice(&text)
+            .map_err(|e| Error::input(path, Location::default().with_line(e.line()), format!("not valid JSON: {e}")))?;
+        Self::from_json(path, &value)
+    }
+
+    /// Builds a topology from a parsed topology file.
+    pub fn from_json(path: &Path, value: &Value) -> Result<Topology> {
+        let bad = |at: Location, m: String| Error::input(path, at, m);
+        let obj =
+            value.as_object().ok_or_else(|| bad(Location::default(), "a topology file is a JSON object".into()))?;
+        let root = obj
+            .get("root")
+            .and_then(Value::as_str)
+            .ok_or_else(|| bad(Location::field("root"), "missing or not a string".into()))?;
+        let joints = obj
+            .get("joints")
+            .and_then(Value::as_array)
+            .ok_or_else(|| bad(Location::field("joints"), "missing or not a list".into()))?;
+        let mut specs = Vec::new();
+        let mut ends = Vec::new();
+        for (i, j) in joints.iter().enumerate() {
+            let field = format!("joints[{i}]");
+            let at = || Location::field(&field);
+            let j = j.as_object().ok_or_else(|| bad(at(), "is not an object".into()))?;
+            let text = |key: &str| -> Result<String> {
+                j.get(key)
+                    .and_then(Value::as_str)
+                    .map(str::to_owned)
+                    .ok_or_else(|| bad(Location::field(&format!("{field}.{key}")), "missing or not a string".into()))
+            };
+            let name = text("name")?;
+            let kind = match text("type")?.as_str() {
+                "spherical" => JointType::Spherical,
+                "revolute" => JointType::Revolute,
+                other => {
+                    return Err(bad(
+                        Location::joint(&name).with_field("type"),
+                        format!("unknown joint type \"{other}\", expected \"spherical\" or \"revolute\""),
+                    ));
+                }
+            };
+            let parent = text("parent")?;
+            let child = text("child")?;
+            let chain = j.get("chain").and_then(Value::as_str).map(str::to_owned);
+            if let Some(end) = j.get("end") {
+                ends.push((child.clone(), parse_point(path, &format!("{field}.end"), end)?));
+            }
+            specs.push(JointSpec { name, kind, parent, child, chain });
+        }
+        if let Some(e) = obj.get("ends") {
+            let e = e.as_object().ok_or_else(|| bad(Location::field("ends"), "is not an object".into()))?;
+            for (seg, p) in e {
+                ends.push((seg.clone(), parse_point(path, &format!("ends.{seg}"), p)?));
+            }
+        }
+        Self::build(path.display().to_string(), root, specs, ends, path)
+    }
+
+    fn build(
+        source: String,
+        root: &str,
+        specs: Vec<JointSpec>,
+        ends: Vec<(String, Vector3<f64>)>,
+        path: &Path,
+    ) -> Result<Topology> {
+        let path: PathBuf = path.to_owned();
+        let bad = |at: Location, m: String| Error::input(&path, at, m);
+        check_name(root).map_err(|m| bad(Location::field("root"), format!("segment name \"{root}\" {m}")))?;
+        if specs.is_empty() {
+            return Err(bad(Location::field("joints"), "is empty: a skeleton needs at least one joint".into()));
+        }
+        for (i, s) in specs.iter().enumerate() {
+            check_name(&s.name).map_err(|m| bad(Location::joint(&s.name), format!("joint name {m}")))?;
+            for seg in [&s.parent, &s.child] {
+                check_name(seg).map_err(|m| bad(Location::joint(&s.name), format!("segment name \"{seg}\" {m}")))?;
+            }
+            if specs[..i].iter().any(|o| o.name == s.name) {
+                return Err(bad(Location::joint(&s.name), "joint name appears twice".into()));
+            }
+            if s.parent == s.child {
+                return Err(bad(Location::joint(&s.name), format!("joins segment {} to itself", s.parent)));
+            }
+            if s.child == root {
+                return Err(bad(
+                    Location::joint(&s.name),
+                    format!("has the root segment {root} as its child: the root has no parent"),
+                ));
+            }
+            if let Some(o) = specs[..i].iter().find(|o| o.child == s.child) {
+                return Err(bad(
+                    Location::segment(&s.child),
+                    format!("has two parents: joints {} and {} both move it", o.name, s.name),
+                ));
+            }
+        }
+        // Walk the tree from the root: parents before children.
+        let mut segments = vec![root.to_owned()];
+        let mut order: Vec<usize> = Vec::new();
+        let mut k = 0;
+        while k < segments.len() {
+            let seg = segments[k].clone();
+            for (i, s) in specs.iter().enumerate() {
+                if s.parent == seg {
+                    order.push(i);
+                    segments.push(s.child.clone());
+                }
+            }
+            k += 1;
+        }
+        if order.len() != specs.len() {
+            let lost: Vec<&str> =
+                specs.iter().enumerate().filter(|(i, _)| !order.contains(i)).map(|(_, s)| s.name.as_str()).collect();
+            return Err(bad(
+                Location::joint(lost[0]),
+                format!(
+                    "is not connected to the root segment {root}: joints {} form a cycle or a separate tree",
+                    lost.join(", ")
+                ),
+            ));
+        }
+        let index = |name: &str| segments.iter().position(|s| s == name).expect("segment listed");
+        let joints: Vec<TopoJoint> = order
+            .iter()
+            .map(|&i| {
+                let s = &specs[i];
+                TopoJoint {
+                    name: s.name.clone(),
+                    kind: s.kind,
+                    parent: index(&s.parent),
+                    child: index(&s.child),
+                    chain: s.chain.clone(),
+                }
+            })
+            .collect();
+        let mut parent_joint = vec![None; segments.len()];
+        let mut child_joints = vec![Vec::new(); segments.len()];
+        for (j, joint) in joints.iter().enumerate() {
+            parent_joint[joint.child] = Some(j);
+            child_joints[joint.parent].push(j);
+        }
+        let mut end_points = vec![Vector3::zeros(); segments.len()];
+        for (seg, p) in ends {
+            let Some(i) = segments.iter().position(|s| *s == seg) else {
+                return Err(bad(Location::segment(&seg), "has an end point but is not in the tree".into()));
+            };
+            if !child_joints[i].is_empty() {
+                return Err(bad(
+                    Location::segment(&seg),
+                    "has an end point but is not the last segment of a chain".into(),
+                ));
+            }
+            end_points[i] = p;
+        }
+        let mut chains = Vec::new();
+        for (leaf, _) in segments.iter().enumerate().filter(|(i, _)| child_joints[*i].is_empty() && *i != 0) {
+            let mut path_joints = Vec::new();
+            let mut s = leaf;
+            while let Some(j) = parent_joint[s] {
+                path_joints.push(j);
+                s = joints[j].parent;
+            }
+            path_joints.reverse();
+            let last = *path_joints.last().expect("a leaf has a parent joint");
+            let name = joints[last].chain.clone().unwrap_or_else(|| segments[leaf].clone());
+            chains.push(Chain { name, joints: path_joints, end_segment: leaf });
+        }
+        Ok(Topology { source, segments, joints, parent_joint, child_joints, end_points, chains })
+    }
+
+    /// The chain a joint is reported in: its own `chain` name, or the first chain through it.
+    pub fn chain_of(&self, joint: usize) -> &str {
+        if let Some(c) = &self.joints[joint].chain {
+            return c;
+        }
+        self.chains.iter().find(|c| c.joints.contains(&joint)).map(|c| c.name.as_str()).unwrap_or("")
+    }
+
+    /// The joints from the root to `segment`, root outward.
+    pub fn path_to(&self, segment: usize) -> Vec<usize> {
+        let mut v = Vec::new();
+        let mut s = segment;
+        while let Some(j) = self.parent_joint[s] {
+            v.push(j);
+            s = self.joints[j].parent;
+        }
+        v.reverse();
+        v
+    }
+
+    /// The joint before `joint` along its chain (the parent segment's own parent joint).
+    pub fn previous_joint(&self, joint: usize) -> Option<usize> {
+        self.parent_joint[self.joints[joint].parent]
+    }
+}
+
+/// Joint and segment names: `[A-Za-z0-9_]`, 1 to 63 bytes.
+fn check_name(name: &str) -> std::result::Result<(), String> {
+    if name.is_empty() {
+        return Err("is empty".into());
+    }
+    if name.len() > 63 {
+        return Err(format!("\"{}…\" is {} bytes long, at most 63 are allowed", &name[..20], name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
+        return Err(format!("\"{name}\" holds '{c}': only letters, digits and _ are allowed"));
+    }
+    Ok(())
+}
+
+fn parse_point(path: &Path, field: &str, v: &Value) -> Result<Vector3<f64>> {
+    let a = v.as_array().filter(|a| a.len() == 3);
+    let nums: Option<Vec<f64>> = a.map(|a| a.iter().filter_map(Value::as_f64).collect());
+    match nums {
+        Some(n) if n.len() == 3 && n.iter().all(|x| x.is_finite()) => Ok(Vector3::new(n[0], n[1], n[2])),
+        _ => Err(Error::input(path, Location::field(field), "is not a point [x, y, z] of three numbers")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn human_has_five_chains_from_the_chest() {
+        let t = Topology::human();
+        assert_eq!(t.segments[0], "chest");
+        assert_eq!(t.joints.len(), 13);
+        let names: Vec<&str> = t.chains.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["head", "left_arm", "left_leg", "right_arm", "right_leg"]);
+        let arm = t.chains.iter().find(|c| c.name == "left_arm").unwrap();
+        let joints: Vec<&str> = arm.joints.iter().map(|&j| t.joints[j].name.as_str()).collect();
+        assert_eq!(joints, ["left_shoulder", "left_elbow", "left_wrist"]);
+        assert_eq!(t.segments[arm.end_segment], "left_hand");
+    }
+
+    #[test]
+    fn human_pelvis_puts_the_spine_first() {
+        let t = Topology::human_pelvis();
+        assert_eq!(t.segments[0], "pelvis");
+        let arm = t.chains.iter().find(|c| c.name == "left_arm").unwrap();
+        assert_eq!(t.joints[arm.joints[0]].name, "spine");
+        let leg = t.chains.iter().find(|c| c.name == "left_leg").unwrap();
+        assert_eq!(t.joints[leg.joints[0]].name, "left_hip");
+        assert_eq!(t.chain_of(0), "head");
+    }
+
+    #[test]
+    fn cycles_and_two_parents_are_rejected() {
+        let cyc = serde_json::json!({"root": "a", "joints": [
+            {"name": "j1", "type": "spherical", "parent": "a", "child": "b"},
+            {"name": "j2", "type": "spherical", "parent": "c", "child": "d"},
+            {"name": "j3", "type": "spherical", "parent": "d", "child": "c"}]});
+        let e = Topology::from_json(Path::new("t.json"), &cyc).unwrap_err().to_string();
+        assert!(e.contains("cycle"), "{e}");
+        let two = serde_json::json!({"root": "a", "joints": [
+            {"name": "j1", "type": "spherical", "parent": "a", "child": "b"},
+            {"name": "j2", "type": "revolute", "parent": "a", "child": "b"}]});
+        let e = Topology::from_json(Path::new("t.json"), &two).unwrap_err().to_string();
+        assert!(e.contains("two parents"), "{e}");
+    }
+}
