@@ -48,6 +48,9 @@ pub struct JointFit {
     pub residual_rms_m: f64,
     /// Frames (capture indices) whose sample the robust fit rejected.
     pub outlier_frames: Vec<usize>,
+    /// Revolute: the motion itself fixed the point along the axis (it turns about other axes).
+    /// Spherical: always true, unless the joint never moved.
+    pub point_from_motion: bool,
     pub warnings: Vec<String>,
 }
 
@@ -269,6 +272,7 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
         kind: JointKind::Spherical,
         residual_rms_m: rms(&r, &w),
         outlier_frames: outliers(s, &w),
+        point_from_motion: range >= STILL_DEG,
         u,
         v,
         warnings,
@@ -434,7 +438,9 @@ pub fn fit_revolute(
     let hi = inlier_angles.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let range = if hi >= lo { (hi - lo).to_degrees() } else { 0.0 };
     let mut kind = JointKind::Revolute { axis_in_parent: a_p, axis_in_child: a_c, zero_rotation: zero };
+    let mut point_from_motion = determines_centre;
     if range < STILL_DEG {
+        point_from_motion = false;
         (u, v) = still_joint(s, &w);
         let q = s.relative[0].rotation;
         let a_c = Vector3::x();
@@ -448,5 +454,5 @@ pub fn fit_revolute(
             "{name}: the axis is poorly determined (flexion range {range:.0} degrees); move the joint more"
         ));
     }
-    JointFit { kind, residual_rms_m: rms(&r, &w), outlier_frames: outliers(s, &w), u, v, warnings }
+    JointFit { kind, residual_rms_m: rms(&r, &w), outlier_frames: outliers(s, &w), point_from_motion, u, v, warnings }
 }

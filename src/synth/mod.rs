@@ -13,6 +13,7 @@
 pub mod frames;
 pub mod joint;
 pub mod noise;
+pub mod refine;
 pub mod screw;
 
 use crate::capture::Capture;
@@ -23,6 +24,11 @@ use frames::{FrameSolver, FrameState, JointGeometry};
 use joint::JointSamples;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
+
+/// At most this many frames, evenly spread, take part in the refinement of joint points.
+const REFINE_FRAMES: usize = 400;
+/// Rounds of refinement (per-frame fit, then joint points).
+const REFINE_ROUNDS: usize = 5;
 
 /// Options of [`solve`].
 #[derive(Debug, Clone, Default)]
@@ -129,7 +135,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     let geom: Vec<JointGeometry> =
         fits.iter().map(|f| JointGeometry { kind: f.kind.clone(), u: f.u, v: f.v }).collect();
 
-    let motion = solve_frames(topo, &geom, &meas, &noise, &fits, nf);
+    let mut geom = geom;
+    let flagged = joint_flags(&fits, nf);
+    refine::refine_points(topo, &mut geom, &fits, &meas, &noise, &flagged, REFINE_FRAMES, REFINE_ROUNDS);
+    let motion = solve_frames(topo, &geom, &meas, &noise, &flagged, nf);
 
     // Segment fit statistics and warnings on gaps and outliers.
     let ns = topo.segments.len();
@@ -190,8 +199,8 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             child: tj.child,
             chain: topo.chain_of(j).to_owned(),
             kind: fits[j].kind.clone(),
-            center_in_parent: fits[j].u,
-            center_in_child: fits[j].v,
+            center_in_parent: geom[j].u,
+            center_in_child: geom[j].v,
             residual_rms_m: fits[j].residual_rms_m,
             relative_rotations: motion.rotations[j].clone(),
             hinge_angles: match fits[j].kind {
@@ -252,24 +261,29 @@ fn first_state(topo: &Topology, geom: &[JointGeometry], meas: &[&[Option<Isometr
     st
 }
 
-/// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
-fn solve_frames(
-    topo: &Topology,
-    geom: &[JointGeometry],
-    meas: &[&[Option<Isometry3<f64>>]],
-    noise: &[Noise],
-    fits: &[joint::JointFit],
-    nf: usize,
-) -> frames::Motion {
-    let ns = topo.segments.len();
-    let nj = topo.joints.len();
-    // flagged[f * nj + j]: joint j's two segments disagree in frame f.
+/// `flagged[f * joints + j]`: joint j's two segments disagree in frame f.
+fn joint_flags(fits: &[joint::JointFit], nf: usize) -> Vec<bool> {
+    let nj = fits.len();
     let mut flagged = vec![false; nf * nj];
     for (j, fit) in fits.iter().enumerate() {
         for &f in &fit.outlier_frames {
             flagged[f * nj + j] = true;
         }
     }
+    flagged
+}
+
+/// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
+pub(crate) fn solve_frames(
+    topo: &Topology,
+    geom: &[JointGeometry],
+    meas: &[&[Option<Isometry3<f64>>]],
+    noise: &[Noise],
+    flagged: &[bool],
+    nf: usize,
+) -> frames::Motion {
+    let ns = topo.segments.len();
+    let nj = topo.joints.len();
     let mut motion = frames::Motion {
         root: vec![None; nf],
         rotations: vec![vec![UnitQuaternion::identity(); nf]; nj],
