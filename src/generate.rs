@@ -232,6 +232,10 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
     let mut rel_rot = vec![Vec::with_capacity(nf); nj];
     let mut hinge = vec![Vec::with_capacity(nf); nj];
     let mut tracks: Vec<Vec<Option<Isometry3<f64>>>> = vec![Vec::with_capacity(nf); ns];
+    // Glitches and gaps draw from streams of their own, so that the same seed gives the same
+    // noise with and without them.
+    let mut glitch_rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x6c69_7463_6865_7321);
+    let mut gap_rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x0067_6170_7321);
     let n_t = Normal::new(0.0, (opts.noise_mm * 1e-3).max(0.0)).expect("finite noise");
     let n_r = Normal::new(0.0, opts.noise_deg.to_radians().max(0.0)).expect("finite noise");
     for f in 0..nf {
@@ -277,10 +281,10 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
             let p = poses[s];
             let mut rot = UnitQuaternion::from_scaled_axis(Vector3::from_fn(|_, _| n_r.sample(&mut rng))) * p.rotation;
             let mut pos = p.translation.vector + Vector3::from_fn(|_, _| n_t.sample(&mut rng));
-            if opts.outliers > 0.0 && rng.random_bool(opts.outliers.clamp(0.0, 1.0)) {
-                pos += unit_random(&mut rng) * rng.random_range(0.03..0.10);
-                let axis = Unit::new_normalize(unit_random(&mut rng));
-                rot = UnitQuaternion::from_axis_angle(&axis, rng.random_range(10.0..30.0f64).to_radians()) * rot;
+            if glitch_rng.random::<f64>() < opts.outliers {
+                pos += unit_random(&mut glitch_rng) * glitch_rng.random_range(0.03..0.10);
+                let axis = Unit::new_normalize(unit_random(&mut glitch_rng));
+                rot = UnitQuaternion::from_axis_angle(&axis, glitch_rng.random_range(10.0..30.0f64).to_radians()) * rot;
             }
             tracks[s].push(Some(Isometry3::from_parts(Translation3::from(pos), rot)));
         }
@@ -289,9 +293,9 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         if nf < 10 {
             break;
         }
-        let s = rng.random_range(0..ns);
-        let len = rng.random_range(5..=30.min(nf / 2));
-        let start = rng.random_range(0..nf - len);
+        let s = gap_rng.random_range(0..ns);
+        let len = gap_rng.random_range(5..=30.min(nf / 2));
+        let start = gap_rng.random_range(0..nf - len);
         for p in &mut tracks[s][start..start + len] {
             *p = None;
         }

@@ -158,6 +158,9 @@ pub struct FrameSolver<'a> {
     seg_cost: Vec<f64>,
     dx: Vec<f64>,
     trial: FrameState,
+    /// The state the prior of left-out segments pulls towards (the previous frame's).
+    prior: FrameState,
+    prior_sigma: f64,
     /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: their sums over the joint's subtree.
     phi: Vec<Vector6<f64>>,
     inertia: Vec<Matrix6<f64>>,
@@ -166,6 +169,9 @@ pub struct FrameSolver<'a> {
     /// Per variable, its world twist.
     twist: Vec<Vector6<f64>>,
 }
+
+/// The spread of the pull towards the previous frame on joints whose child is left out.
+pub const PRIOR_SIGMA_RAD: f64 = 0.05;
 
 /// A step smaller than this (radians or metres) ends the iteration: each step shrinks the
 /// error about a hundredfold, so what remains is about a micrometre.
@@ -234,6 +240,8 @@ impl<'a> FrameSolver<'a> {
             twist: vec![Vector6::zeros(); n],
 
             trial: FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() },
+            prior: FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() },
+            prior_sigma: PRIOR_SIGMA_RAD,
         }
     }
 
@@ -394,6 +402,43 @@ impl<'a> FrameSolver<'a> {
                 }
             }
         }
+        cost + self.add_prior(st, used, hessian)
+    }
+
+    /// A joint whose child segment is left out of this frame is pinned only by what lies
+    /// beyond it, which can be next to nothing (a straight knee seen from the foot alone); a
+    /// weak pull towards the previous frame keeps it where the motion was.
+    fn add_prior(&mut self, st: &FrameState, used: &[bool], hessian: bool) -> f64 {
+        let n = self.layout.n;
+        let w = self.prior_sigma.powi(-2);
+        let mut cost = 0.0;
+        for (j, joint) in self.topo.joints.iter().enumerate() {
+            if used[joint.child] {
+                continue;
+            }
+            let o = self.layout.offset[j];
+            match &self.geom[j].kind {
+                JointKind::Spherical => {
+                    let r = self.poses[joint.parent].rotation
+                        * log_rotation(&(st.rotations[j] * self.prior.rotations[j].inverse()));
+                    cost += w * r.norm_squared();
+                    for k in 0..3 {
+                        self.g[o + k] += w * r[k];
+                        if hessian {
+                            self.h[(o + k) * n + o + k] += w;
+                        }
+                    }
+                }
+                JointKind::Revolute { .. } => {
+                    let r = st.angles[j] - self.prior.angles[j];
+                    cost += w * r * r;
+                    self.g[o] += w * r;
+                    if hessian {
+                        self.h[o * n + o] += w;
+                    }
+                }
+            }
+        }
         cost
     }
 
@@ -509,6 +554,7 @@ impl<'a> FrameSolver<'a> {
         st: &mut FrameState,
     ) -> bool {
         st.clone_from(held);
+        self.prior.clone_from(held);
         for (j, joint) in self.topo.joints.iter().enumerate() {
             let (Some(p), Some(c)) = (&meas[joint.parent], &meas[joint.child]) else { continue };
             if !(used[joint.parent] && used[joint.child]) {
@@ -557,6 +603,16 @@ impl<'a> FrameSolver<'a> {
         }
     }
 
+    /// The spread of the pull on joints whose child is left out, in radians.
+    pub fn set_prior_sigma(&mut self, sigma: f64) {
+        self.prior_sigma = sigma;
+    }
+
+    /// The topology being solved.
+    pub fn topology(&self) -> &'a Topology {
+        self.topo
+    }
+
     /// Whether joint j is observed: some used segment lies at or beyond its child.
     pub fn observed(&self, j: usize, used: &[bool]) -> bool {
         self.layout.subtree[j].iter().any(|&s| used[s])
@@ -570,12 +626,13 @@ impl<'a> FrameSolver<'a> {
 }
 
 /// Picks which measured segments of one frame to leave out, given the joints whose two
-/// measured segments disagree (`flagged`): repeatedly the segment whose evaluated joints are
-/// most often flagged, so that a glitch of one segment is blamed on it and not on its
-/// neighbours.
-pub fn blame(topo: &Topology, measured: &[bool], flagged: &[bool]) -> Vec<usize> {
+/// measured segments disagree (`flagged`) and the segments whose sample jumps away from its
+/// neighbours in time (`jumps`): repeatedly the segment with the largest share of flagged
+/// checks, so that a glitch is blamed on its own segment and not on its neighbours. A jump
+/// alone leaves a segment out only once no joint can check it (its neighbours are gone).
+pub fn blame(topo: &Topology, measured: &[bool], flagged: &[bool], jumps: &[bool]) -> Vec<usize> {
     let mut covered = vec![false; topo.joints.len()];
-    let mut out = Vec::new();
+    let mut out: Vec<usize> = Vec::new();
     loop {
         let mut best: Option<(f64, usize, usize)> = None;
         for s in 0..topo.segments.len() {
@@ -586,19 +643,21 @@ pub fn blame(topo: &Topology, measured: &[bool], flagged: &[bool]) -> Vec<usize>
             let (mut evaluated, mut bad) = (0usize, 0usize);
             for j in incident {
                 let jt = &topo.joints[j];
-                if measured[jt.parent] && measured[jt.child] {
+                let other = if jt.parent == s { jt.child } else { jt.parent };
+                if measured[jt.parent] && measured[jt.child] && !out.contains(&other) {
                     evaluated += 1;
                     if flagged[j] && !covered[j] {
                         bad += 1;
                     }
                 }
             }
-            if bad == 0 {
+            if bad == 0 && !(jumps[s] && evaluated == 0) {
                 continue;
             }
-            let score = bad as f64 / evaluated as f64;
-            if best.is_none_or(|(bs, bb, _)| score > bs || (score == bs && bad > bb)) {
-                best = Some((score, bad, s));
+            let score = (bad + jumps[s] as usize) as f64 / (evaluated + 1) as f64;
+            let total = bad + jumps[s] as usize;
+            if best.is_none_or(|(bs, bb, _)| score > bs || (score == bs && total > bb)) {
+                best = Some((score, total, s));
             }
         }
         let Some((_, _, s)) = best else { break };

@@ -30,6 +30,10 @@ const REFINE_FRAMES: usize = 400;
 /// Rounds of refinement (per-frame fit, then joint points).
 const REFINE_ROUNDS: usize = 5;
 
+/// How tightly a joint into a left-out segment follows its motion interpolated from the
+/// frames on either side (radians, for a single left-out frame).
+const BRIDGE_SIGMA_RAD: f64 = 0.01;
+
 /// Options of [`solve`].
 #[derive(Debug, Clone, Default)]
 pub struct SolveOptions {
@@ -137,8 +141,9 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
 
     let mut geom = geom;
     let flagged = joint_flags(&fits, nf);
-    refine::refine_points(topo, &mut geom, &fits, &meas, &noise, &flagged, REFINE_FRAMES, REFINE_ROUNDS);
-    let motion = solve_frames(topo, &geom, &meas, &noise, &flagged, nf);
+    let jumps = jump_flags(&meas);
+    refine::refine_points(topo, &mut geom, &fits, &meas, &noise, &flagged, &jumps, REFINE_FRAMES, REFINE_ROUNDS);
+    let motion = solve_frames(topo, &geom, &meas, &noise, &flagged, &jumps, nf, 1);
 
     // Segment fit statistics and warnings on gaps and outliers.
     let ns = topo.segments.len();
@@ -273,6 +278,19 @@ fn joint_flags(fits: &[joint::JointFit], nf: usize) -> Vec<bool> {
     flagged
 }
 
+/// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f.
+fn jump_flags(meas: &[&[Option<Isometry3<f64>>]]) -> Vec<bool> {
+    let ns = meas.len();
+    let nf = meas[0].len();
+    let mut out = vec![false; nf * ns];
+    for (s, m) in meas.iter().enumerate() {
+        for (f, j) in noise::jumps(m).into_iter().enumerate() {
+            out[f * ns + s] = j;
+        }
+    }
+    out
+}
+
 /// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
 pub(crate) fn solve_frames(
     topo: &Topology,
@@ -280,7 +298,9 @@ pub(crate) fn solve_frames(
     meas: &[&[Option<Isometry3<f64>>]],
     noise: &[Noise],
     flagged: &[bool],
+    jumps: &[bool],
     nf: usize,
+    frame_step: usize,
 ) -> frames::Motion {
     let ns = topo.segments.len();
     let nj = topo.joints.len();
@@ -317,8 +337,9 @@ pub(crate) fn solve_frames(
         }
         used.copy_from_slice(&measured);
         let flags = &flagged[f * nj..(f + 1) * nj];
-        if flags.iter().any(|&x| x) {
-            for s in frames::blame(topo, &measured, flags) {
+        let jump = &jumps[f * ns..(f + 1) * ns];
+        if flags.iter().any(|&x| x) || jump.iter().any(|&x| x) {
+            for s in frames::blame(topo, &measured, flags, jump) {
                 used[s] = false;
                 motion.outlier[s][f] = true;
             }
@@ -355,10 +376,13 @@ pub(crate) fn solve_frames(
         for s in 0..ns {
             frame_meas[s] = meas[s][f];
         }
-        held.root = motion.root[f].unwrap();
+        // Start from, and pull left-out joints towards, the frame before: this frame's own
+        // first solution was pulled by the glitch.
+        let from = if f > 0 && motion.root[f - 1].is_some() { f - 1 } else { f };
+        held.root = motion.root[from].unwrap();
         for j in 0..nj {
-            held.rotations[j] = motion.rotations[j][f];
-            held.angles[j] = motion.angles[j][f];
+            held.rotations[j] = motion.rotations[j][from];
+            held.angles[j] = motion.angles[j][from];
         }
         if solver.initial_state(&frame_meas, &used, &held, &mut st) {
             solver.fit(&mut st, &frame_meas, &used);
@@ -371,6 +395,7 @@ pub(crate) fn solve_frames(
             store(f, &st, &used, &mut motion);
         }
     }
+    bridge_left_out(&mut solver, geom, meas, &mut motion, nf, frame_step);
     for f in 0..nf {
         if motion.root[f].is_some() {
             for s in 0..ns {
@@ -383,6 +408,95 @@ pub(crate) fn solve_frames(
     }
     fill_unobserved(geom, &mut motion);
     motion
+}
+
+/// Re-solves the frames where a segment was left out (a glitch or a gap), pulling the joint
+/// into that segment towards its motion interpolated from the nearest frames that saw the
+/// segment: with the segment gone, the rest of the chain may pin that joint only loosely.
+fn bridge_left_out(
+    solver: &mut FrameSolver,
+    geom: &[JointGeometry],
+    meas: &[&[Option<Isometry3<f64>>]],
+    motion: &mut frames::Motion,
+    nf: usize,
+    frame_step: usize,
+) {
+    let ns = meas.len();
+    let nj = geom.len();
+    let topo = solver.topology();
+    let children: Vec<usize> = topo.joints.iter().map(|j| j.child).collect();
+    // For each joint, the frames where its child segment took part.
+    let seen: Vec<Vec<usize>> = children
+        .iter()
+        .map(|&c| (0..nf).filter(|&f| motion.used[c][f] && motion.root[f].is_some()).collect())
+        .collect();
+    let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
+    let mut used = vec![false; ns];
+    let mut target = FrameState {
+        root: Isometry3::identity(),
+        rotations: vec![UnitQuaternion::identity(); nj],
+        angles: vec![0.0; nj],
+    };
+    let mut st = target.clone();
+    for f in 0..nf {
+        let Some(root) = motion.root[f] else { continue };
+        if children.iter().all(|&c| motion.used[c][f]) {
+            continue;
+        }
+        target.root = root;
+        let mut any = false;
+        let mut span = 0usize;
+        for j in 0..nj {
+            target.rotations[j] = motion.rotations[j][f];
+            target.angles[j] = motion.angles[j][f];
+            if motion.used[children[j]][f] {
+                continue;
+            }
+            let k = seen[j].partition_point(|&x| x < f);
+            let (a, b) = match (k.checked_sub(1).map(|i| seen[j][i]), seen[j].get(k).copied()) {
+                (Some(a), Some(b)) => (a, b),
+                (Some(a), None) => (a, a),
+                (None, Some(b)) => (b, b),
+                (None, None) => continue,
+            };
+            any = true;
+            span = span.max((b - a) * frame_step);
+            let t = if b > a { (f - a) as f64 / (b - a) as f64 } else { 0.0 };
+            match &geom[j].kind {
+                JointKind::Spherical => {
+                    let (qa, qb) = (motion.rotations[j][a], motion.rotations[j][b]);
+                    target.rotations[j] = qa.try_slerp(&qb, t, 1e-9).unwrap_or(qa);
+                }
+                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let th = motion.angles[j][a] * (1.0 - t) + motion.angles[j][b] * t;
+                    target.angles[j] = th;
+                    target.rotations[j] =
+                        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
+                            * zero_rotation;
+                }
+            }
+        }
+        if !any {
+            continue;
+        }
+        for s in 0..ns {
+            frame_meas[s] = meas[s][f];
+            used[s] = motion.used[s][f];
+        }
+        if solver.initial_state(&frame_meas, &used, &target, &mut st) {
+            // Interpolation is good for a glitch between two frames; over a longer gap its
+            // error grows with the square of the span, and so does the pull's spread.
+            solver.set_prior_sigma(BRIDGE_SIGMA_RAD * (0.5 * span.max(2) as f64).powi(2));
+            solver.fit(&mut st, &frame_meas, &used);
+            solver.set_prior_sigma(frames::PRIOR_SIGMA_RAD);
+            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            motion.root[f] = Some(st.root);
+            for j in 0..nj {
+                motion.rotations[j][f] = st.rotations[j];
+                motion.angles[j][f] = st.angles[j];
+            }
+        }
+    }
 }
 
 /// Interpolates each joint's motion across the frames where nothing beyond it was measured

@@ -56,6 +56,36 @@ pub fn estimate(poses: &[Option<Isometry3<f64>>]) -> Noise {
     }
 }
 
+/// Frames where a segment's sample jumps away from both its neighbours in time: far from the
+/// midpoint of the frames before and after (in units of the segment's usual distance from
+/// it), and a clear peak, since a glitch also moves its neighbours' midpoints by half as much.
+pub fn jumps(poses: &[Option<Isometry3<f64>>]) -> Vec<bool> {
+    let n = poses.len();
+    let mut dev = vec![None; n];
+    for f in 1..n.saturating_sub(1) {
+        let (Some(a), Some(b), Some(c)) = (poses[f - 1], poses[f], poses[f + 1]) else { continue };
+        let mid_t = 0.5 * (a.translation.vector + c.translation.vector);
+        let mid_r = a.rotation.try_slerp(&c.rotation, 0.5, 1e-9).unwrap_or(a.rotation);
+        dev[f] = Some(((b.translation.vector - mid_t).norm(), b.rotation.angle_to(&mid_r)));
+    }
+    let mut ts: Vec<f64> = dev.iter().flatten().map(|d| d.0).collect();
+    let mut rs: Vec<f64> = dev.iter().flatten().map(|d| d.1).collect();
+    let mut out = vec![false; n];
+    if ts.len() < 8 {
+        return out;
+    }
+    let scale_t = median(&mut ts).max(1e-4);
+    let scale_r = median(&mut rs).max(1e-3);
+    let e = |f: usize| dev[f].map(|(t, r)| (t / scale_t).max(r / scale_r));
+    for f in 1..n.saturating_sub(1) {
+        let Some(here) = e(f) else { continue };
+        let before = e(f - 1).unwrap_or(0.0);
+        let after = if f + 1 < n { e(f + 1).unwrap_or(0.0) } else { 0.0 };
+        out[f] = here > 10.0 && here > 1.5 * before.max(after);
+    }
+    out
+}
+
 /// The median of `v` (reordered in place); 0 for an empty slice.
 pub fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {

@@ -30,6 +30,7 @@ pub fn refine_points(
     meas: &[&[Option<Isometry3<f64>>]],
     noise: &[Noise],
     flagged: &[bool],
+    jumps: &[bool],
     max_frames: usize,
     rounds: usize,
 ) {
@@ -41,14 +42,16 @@ pub fn refine_points(
     let sub: Vec<Vec<Option<Isometry3<f64>>>> = meas.iter().map(|m| picked.iter().map(|&f| m[f]).collect()).collect();
     let sub_refs: Vec<&[Option<Isometry3<f64>>]> = sub.iter().map(|v| v.as_slice()).collect();
     let mut sub_flags = Vec::with_capacity(picked.len() * nj);
+    let mut sub_jumps = Vec::with_capacity(picked.len() * ns);
     for &f in &picked {
         sub_flags.extend_from_slice(&flagged[f * nj..(f + 1) * nj]);
+        sub_jumps.extend_from_slice(&jumps[f * ns..(f + 1) * ns]);
     }
     let subtree: Vec<Vec<usize>> =
         (0..nj).map(|j| (0..ns).filter(|&s| topo.path_to(s).contains(&j)).collect()).collect();
     let w2: Vec<f64> = noise.iter().map(|n| n.translation_m.powi(-2)).collect();
     for _ in 0..rounds {
-        let motion = super::solve_frames(topo, geom, &sub_refs, noise, &sub_flags, picked.len());
+        let motion = super::solve_frames(topo, geom, &sub_refs, noise, &sub_flags, &sub_jumps, picked.len(), stride);
         // Model poses of every segment in every picked frame.
         let mut poses: Vec<Vec<Isometry3<f64>>> = Vec::with_capacity(picked.len());
         let mut solved = Vec::with_capacity(picked.len());
