@@ -86,11 +86,11 @@ pub enum Error {
 
     /// An input file is malformed or holds a value that is not allowed.
     #[error("{}{message}", prefix(path, at))]
-    Input { path: PathBuf, at: Location, message: String },
+    Input { path: PathBuf, at: Box<Location>, message: String },
 
     /// The input is well-formed, but the skeleton cannot be solved from it.
     #[error("{}cannot solve: {message}", prefix(path, at))]
-    Unsolvable { path: PathBuf, at: Location, message: String },
+    Unsolvable { path: PathBuf, at: Box<Location>, message: String },
 
     /// A command-line value is out of range (exit status 2 like clap's own usage errors).
     #[error("{0}")]
@@ -100,12 +100,12 @@ pub enum Error {
 impl Error {
     /// Shorthand for an [`Error::Input`].
     pub fn input(path: impl Into<PathBuf>, at: Location, message: impl Into<String>) -> Self {
-        Error::Input { path: path.into(), at, message: message.into() }
+        Error::Input { path: path.into(), at: Box::new(at), message: message.into() }
     }
 
     /// Shorthand for an [`Error::Unsolvable`].
     pub fn unsolvable(path: impl Into<PathBuf>, at: Location, message: impl Into<String>) -> Self {
-        Error::Unsolvable { path: path.into(), at, message: message.into() }
+        Error::Unsolvable { path: path.into(), at: Box::new(at), message: message.into() }
     }
 
     /// The process exit status this error maps to: 2 for usage errors, 1 for everything else.

@@ -14,6 +14,9 @@
 //! a robust, noise-weighted least-squares fit. Lengths are in metres and angles in radians
 //! everywhere in the library; only `export` converts.
 
+// Index loops over parallel per-segment and per-frame arrays read clearer than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod capture;
 pub mod cli;
 pub mod error;

@@ -315,10 +315,13 @@ impl<'de> Visitor<'de> for MatrixSeed<'_, '_> {
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
         let mut m = [[0.0f64; 4]; 4];
         let mut rows = 0;
-        while let Some(row) = seq
-            .next_element::<RowOf4>()
-            .map_err(|e| self.fail::<A::Error>(format!("row {rows}: {}", strip_position(&e.to_string()))))?
-        {
+        while let Some(row) = seq.next_element::<RowOf4>().map_err(|e| {
+            let mut what = strip_position(&e.to_string());
+            if what == "expected value" {
+                what = "holds something that is not a number (JSON has no NaN or Infinity)".into();
+            }
+            self.fail::<A::Error>(format!("row {rows}: {what}"))
+        })? {
             if rows < 4 {
                 m[rows] = row.0;
             }

@@ -56,8 +56,8 @@ pub struct JointFit {
 
 /// Below this rotation range a joint counts as never moved.
 const STILL_DEG: f64 = 0.5;
-/// A revolute axis from less flexion than this gets a warning.
-const FEW_DEG: f64 = 15.0;
+/// A revolute axis whose standard error exceeds this (radians) gets a warning.
+const LOOSE_AXIS_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// A centre whose standard error exceeds this gets a warning.
 const LOOSE_CENTRE_M: f64 = 0.005;
 
@@ -319,10 +319,7 @@ pub fn fit_revolute(
     let mut a_c = s
         .relative
         .iter()
-        .map(|r| {
-            let c = r.rotation.inverse() * a_p;
-            c
-        })
+        .map(|r| r.rotation.inverse() * a_p)
         .sum::<Vector3<f64>>()
         .try_normalize(1e-12)
         .unwrap_or_else(Vector3::x);
@@ -419,13 +416,16 @@ pub fn fit_revolute(
     let curvature = nvec.dot(&(normal * nvec)) / 2.0;
     let along_sigma = if curvature > 0.0 { (var_res / curvature).sqrt() } else { f64::INFINITY };
     let determines_centre = excess_off > 1f64.to_radians() && along_sigma < 0.002;
-    let s_along = if determines_centre {
-        normal.lu().solve(&rhs).map(|x| nvec.dot(&x) / 2.0).unwrap_or(0.0)
+    if determines_centre {
+        // SPEC: the axis passes through the centre the motion determines, and that is the point.
+        if let Some(x) = normal.lu().solve(&rhs) {
+            (u, v) = split(&x);
+        }
     } else {
-        a_p.dot(&(previous_point - u))
-    };
-    u += s_along * a_p;
-    v += s_along * a_c;
+        let s_along = a_p.dot(&(previous_point - u));
+        u += s_along * a_p;
+        v += s_along * a_c;
+    }
     if excess_off > 3f64.to_radians() {
         warnings.push(format!(
             "{name}: the capture also turns about other axes (RMS {:.1} degrees off the hinge); a revolute joint cannot follow it",
@@ -449,10 +449,16 @@ pub fn fit_revolute(
         warnings.push(format!(
             "{name}: the joint never moved (flexion range {range:.2} degrees): it is placed at the origin of segment {child_name} with the axis along that segment's x axis"
         ));
-    } else if range < FEW_DEG {
-        warnings.push(format!(
-            "{name}: the axis is poorly determined (flexion range {range:.0} degrees); move the joint more"
-        ));
+    } else {
+        // The axis tilts by about the off-axis noise over the flexion range, per √frames.
+        let inliers = inlier_angles.len().max(1) as f64;
+        let axis_sigma = off_rms / (range.to_radians() * inliers.sqrt());
+        if axis_sigma > LOOSE_AXIS_RAD {
+            warnings.push(format!(
+                "{name}: the axis is poorly determined (flexion range {range:.0} degrees, uncertainty {:.1} degrees); move the joint more",
+                axis_sigma.to_degrees()
+            ));
+        }
     }
     JointFit { kind, residual_rms_m: rms(&r, &w), outlier_frames: outliers(s, &w), point_from_motion, u, v, warnings }
 }

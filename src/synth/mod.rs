@@ -50,6 +50,11 @@ fn min_frames(kind: JointType) -> usize {
     }
 }
 
+/// `1 sample`, `3 samples`.
+fn plural(n: usize, word: &str) -> String {
+    if n == 1 { format!("1 {word}") } else { format!("{n} {word}s") }
+}
+
 /// Frame numbers as short ranges: `3, 10–14, 20`, at most `max` items.
 pub fn frame_ranges(frames: &[usize], max: usize) -> String {
     let mut items = Vec::new();
@@ -142,8 +147,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     let mut geom = geom;
     let flagged = joint_flags(&fits, nf);
     let jumps = jump_flags(&meas);
-    refine::refine_points(topo, &mut geom, &fits, &meas, &noise, &flagged, &jumps, REFINE_FRAMES, REFINE_ROUNDS);
-    let motion = solve_frames(topo, &geom, &meas, &noise, &flagged, &jumps, nf, 1);
+    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
+    refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
+    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
+    let motion = solve_frames(topo, &geom, &input);
 
     // Segment fit statistics and warnings on gaps and outliers.
     let ns = topo.segments.len();
@@ -169,18 +176,18 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         fit.outliers = outliers.len();
         if !outliers.is_empty() {
             warnings.push(format!(
-                "{}: {} samples treated as outliers and left out (frames {})",
+                "{}: {} treated as outliers and left out (frames {})",
                 topo.segments[s],
-                outliers.len(),
+                plural(outliers.len(), "sample"),
                 frame_ranges(&outliers, 6)
             ));
         }
         let missing: Vec<usize> = (0..nf).filter(|&f| meas[s][f].is_none()).collect();
         if !missing.is_empty() {
             warnings.push(format!(
-                "{}: not measured in {} frames ({}); filled from the rest of the skeleton and by interpolation",
+                "{}: not measured in {} ({}); filled from the rest of the skeleton and by interpolation",
                 topo.segments[s],
-                missing.len(),
+                plural(missing.len(), "frame"),
                 frame_ranges(&missing, 6)
             ));
         }
@@ -188,8 +195,8 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     let unsolved: Vec<usize> = (0..nf).filter(|&f| motion.root[f].is_none()).collect();
     if !unsolved.is_empty() {
         warnings.push(format!(
-            "{} frames could not be solved: no segment measured ({})",
-            unsolved.len(),
+            "{} could not be solved: no segment measured ({})",
+            plural(unsolved.len(), "frame"),
             frame_ranges(&unsolved, 6)
         ));
     }
@@ -278,6 +285,20 @@ fn joint_flags(fits: &[joint::JointFit], nf: usize) -> Vec<bool> {
     flagged
 }
 
+/// What the frame solver works from.
+#[derive(Clone, Copy)]
+pub(crate) struct FrameInput<'a> {
+    /// Measured poses, per segment (topology order) and frame.
+    pub meas: &'a [&'a [Option<Isometry3<f64>>]],
+    pub noise: &'a [Noise],
+    /// `flagged[f * joints + j]`: joint j's two segments disagree in frame f.
+    pub flagged: &'a [bool],
+    /// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours.
+    pub jumps: &'a [bool],
+    /// Capture frames between consecutive frames here (1, or the stride of a subsample).
+    pub frame_step: usize,
+}
+
 /// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f.
 fn jump_flags(meas: &[&[Option<Isometry3<f64>>]]) -> Vec<bool> {
     let ns = meas.len();
@@ -292,16 +313,9 @@ fn jump_flags(meas: &[&[Option<Isometry3<f64>>]]) -> Vec<bool> {
 }
 
 /// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
-pub(crate) fn solve_frames(
-    topo: &Topology,
-    geom: &[JointGeometry],
-    meas: &[&[Option<Isometry3<f64>>]],
-    noise: &[Noise],
-    flagged: &[bool],
-    jumps: &[bool],
-    nf: usize,
-    frame_step: usize,
-) -> frames::Motion {
+pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &FrameInput) -> frames::Motion {
+    let FrameInput { meas, noise, flagged, jumps, frame_step } = *input;
+    let nf = meas[0].len();
     let ns = topo.segments.len();
     let nj = topo.joints.len();
     let mut motion = frames::Motion {

@@ -10,9 +10,9 @@
 //! 6×6 linear least-squares problem. Both steps lower the same cost, the weighted distance of
 //! model and measured segment poses, so the alternation descends to its joint minimum.
 
+use super::FrameInput;
 use super::frames::JointGeometry;
 use super::joint::JointFit;
-use super::noise::Noise;
 use crate::skeleton::JointKind;
 use crate::topology::Topology;
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
@@ -22,18 +22,15 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 const OVER_RELAX: f64 = 1.8;
 
 /// Refines the points of `geom` on at most `max_frames` evenly spread frames, `rounds` times.
-#[allow(clippy::too_many_arguments)]
-pub fn refine_points(
+pub(crate) fn refine_points(
     topo: &Topology,
     geom: &mut [JointGeometry],
     fits: &[JointFit],
-    meas: &[&[Option<Isometry3<f64>>]],
-    noise: &[Noise],
-    flagged: &[bool],
-    jumps: &[bool],
+    input: &FrameInput,
     max_frames: usize,
     rounds: usize,
 ) {
+    let FrameInput { meas, noise, flagged, jumps, .. } = *input;
     let nf = meas[0].len();
     let nj = topo.joints.len();
     let ns = topo.segments.len();
@@ -51,7 +48,9 @@ pub fn refine_points(
         (0..nj).map(|j| (0..ns).filter(|&s| topo.path_to(s).contains(&j)).collect()).collect();
     let w2: Vec<f64> = noise.iter().map(|n| n.translation_m.powi(-2)).collect();
     for _ in 0..rounds {
-        let motion = super::solve_frames(topo, geom, &sub_refs, noise, &sub_flags, &sub_jumps, picked.len(), stride);
+        let sub_input =
+            FrameInput { meas: &sub_refs, noise, flagged: &sub_flags, jumps: &sub_jumps, frame_step: stride };
+        let motion = super::solve_frames(topo, geom, &sub_input);
         // Model poses of every segment in every picked frame.
         let mut poses: Vec<Vec<Isometry3<f64>>> = Vec::with_capacity(picked.len());
         let mut solved = Vec::with_capacity(picked.len());
@@ -71,7 +70,10 @@ pub fn refine_points(
             solved.push(true);
         }
         for (j, tj) in topo.joints.iter().enumerate() {
-            if !fits[j].point_from_motion && matches!(geom[j].kind, JointKind::Spherical) {
+            // A spherical joint that never moved stays at its child's origin; a revolute joint
+            // whose point the motion fixed keeps that centre, which a hinge model cannot refine.
+            let spherical = matches!(geom[j].kind, JointKind::Spherical);
+            if spherical != fits[j].point_from_motion {
                 continue;
             }
             let mut n = Matrix6::zeros();
