@@ -1,8 +1,10 @@
 //! What each subcommand does, between the parsed command line and the library.
 
-use crate::cli::{Cli, Command, EvaluateArgs, GenerateArgs, SolveArgs};
+use crate::cli::{BvhUnits, Cli, Command, EvaluateArgs, GenerateArgs, SolveArgs};
 use crate::error::{Error, Result};
-use crate::export::{Staged, report};
+use crate::export::gltf::{self, GltfOptions};
+use crate::export::rig::Rig;
+use crate::export::{Staged, bvh, report};
 use crate::generate::{GenerateOptions, generate};
 use crate::synth::{SolveOptions, solve};
 use crate::topology::Topology;
@@ -27,12 +29,13 @@ fn progress(quiet: bool, message: &str) {
 
 fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let explicit = a.report.is_some() || a.glb.is_some() || a.gltf.is_some() || a.bvh.is_some();
-    let mut report_path = a.report.clone();
-    let (glb, gltf, bvh) = (a.glb.clone(), a.gltf.clone(), a.bvh.clone());
+    let (mut report_path, mut glb, gltf, mut bvh) = (a.report.clone(), a.glb.clone(), a.gltf.clone(), a.bvh.clone());
     let mut default_dir = None;
     if !explicit {
         let dir = a.out_dir.clone().unwrap_or_else(|| PathBuf::from("kinsynth-out"));
         report_path = Some(dir.join("skeleton.json"));
+        glb = Some(dir.join("animation.glb"));
+        bvh = Some(dir.join("animation.bvh"));
         default_dir = Some(dir);
     }
     let topology = Topology::from_arg(a.topology.as_deref().unwrap_or("human"))?;
@@ -40,16 +43,36 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let capture = crate::input::read_capture(&a.input)?;
     progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
     let skeleton = solve(&capture, &topology, &SolveOptions { reference_frame: a.reference_frame })?;
-    if glb.is_some() || gltf.is_some() || bvh.is_some() {
-        return Err(Error::Usage("glTF and BVH export are not available in this build yet".into()));
-    }
     if let Some(dir) = &default_dir {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     }
+    progress(quiet, "writing");
     let mut staged = Staged::new();
     if let Some(p) = &report_path {
         let r = report::build(&skeleton);
         staged.write(p, |w| report::write(&r, w))?;
+    }
+    let opts = GltfOptions { mesh: !a.no_mesh };
+    if glb.is_some() || gltf.is_some() || bvh.is_some() {
+        let rig = Rig::new(&skeleton);
+        if let Some(p) = &glb {
+            staged.write(p, |w| gltf::write_glb(&skeleton, &rig, opts, w))?;
+        }
+        if let Some(p) = &gltf {
+            let bin_path = p.with_extension("bin");
+            let bin_name = bin_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let (json, bin) = gltf::gltf_and_bin(&skeleton, &rig, opts, &uri_escape(&bin_name))
+                .map_err(|source| Error::Write { path: p.clone(), source })?;
+            staged.write(p, |w| w.write_all(&json))?;
+            staged.write(&bin_path, |w| w.write_all(&bin))?;
+        }
+        if let Some(p) = &bvh {
+            let units = match a.bvh_units {
+                BvhUnits::M => bvh::BvhUnits::Metres,
+                BvhUnits::Cm => bvh::BvhUnits::Centimetres,
+            };
+            staged.write(p, |w| bvh::write(&skeleton, &rig, units, w))?;
+        }
     }
     staged.commit()?;
     if !quiet {
@@ -58,6 +81,16 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         }
     }
     Ok(String::new())
+}
+
+/// A file name as a relative URI: everything but unreserved characters percent-encoded.
+fn uri_escape(name: &str) -> String {
+    name.bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => (b as char).to_string(),
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
 }
 
 fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {

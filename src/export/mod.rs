@@ -2,7 +2,10 @@
 //! and renamed into place only once all of them are complete, so a failed run leaves nothing
 //! that looks like a result.
 
+pub mod bvh;
+pub mod gltf;
 pub mod report;
+pub mod rig;
 
 use crate::error::{Error, Result};
 use std::fs::File;

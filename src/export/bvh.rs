@@ -1,0 +1,222 @@
+//! The BVH writer. BVH has no rest rotation: every joint's rest frame is world-aligned, its
+//! OFFSET is where its joint point sits from its parent's at the reference frame, and its
+//! channels carry the change of its segment's orientation since the reference frame,
+//! relative to its parent's. Degrees, and metres or centimetres.
+//!
+//! The text is written here rather than through `bvh_anim`: its 0.4 `Builder` drops every
+//! joint (`build()` is an unfinished stub) and `Bvh`'s fields are private, so the only way to
+//! hand it a skeleton would be to format and re-parse the whole file, rounding the motion to
+//! f32 on the way. The tests read our files back with `bvh_anim`'s reader instead.
+
+use super::rig::{NodeKind, Rig};
+use crate::skeleton::{JointKind, Skeleton};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use std::fmt::Write as _;
+
+/// Units of the BVH's lengths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BvhUnits {
+    Metres,
+    Centimetres,
+}
+
+impl BvhUnits {
+    fn scale(self) -> f64 {
+        match self {
+            BvhUnits::Metres => 1.0,
+            BvhUnits::Centimetres => 100.0,
+        }
+    }
+}
+
+/// A rotation order: BVH channels `a b c` mean `R = R_a · R_b · R_c` (axes 0 = X, 1 = Y, 2 = Z).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EulerOrder(pub [usize; 3]);
+
+impl EulerOrder {
+    /// The root's order as SPEC fixes it: `Zrotation Xrotation Yrotation`.
+    pub const ZXY: EulerOrder = EulerOrder([2, 0, 1]);
+
+    /// An order that does not put `axis`'s dominant direction in the middle, so that a hinge
+    /// about it never reaches gimbal lock: that direction first.
+    pub fn for_hinge(axis: &Vector3<f64>) -> EulerOrder {
+        match axis.iamax() {
+            0 => EulerOrder([0, 2, 1]),
+            1 => EulerOrder([1, 0, 2]),
+            _ => EulerOrder([2, 0, 1]),
+        }
+    }
+
+    /// The channel names, e.g. `Zrotation Xrotation Yrotation`.
+    pub fn channels(self) -> String {
+        self.0.iter().map(|&a| format!("{}rotation", ["X", "Y", "Z"][a])).collect::<Vec<_>>().join(" ")
+    }
+
+    /// The angles (radians) of `q` in this order.
+    pub fn angles(self, q: &UnitQuaternion<f64>) -> [f64; 3] {
+        let r: Matrix3<f64> = q.to_rotation_matrix().into_inner();
+        let [i, j, k] = self.0;
+        // +1 for a cyclic order (XYZ, YZX, ZXY), −1 otherwise.
+        let s = if (j + 3 - i) % 3 == 1 { 1.0 } else { -1.0 };
+        let b = (s * r[(i, k)]).clamp(-1.0, 1.0).asin();
+        if r[(i, k)].abs() < 1.0 - 1e-12 {
+            let a = (-s * r[(j, k)]).atan2(r[(k, k)]);
+            let c = (-s * r[(i, j)]).atan2(r[(i, i)]);
+            [a, b, c]
+        } else {
+            // Gimbal lock: fold the first angle into the last.
+            let c = (s * r[(k, j)]).atan2(r[(j, j)]);
+            [0.0, b, c]
+        }
+    }
+
+    /// The rotation of angles `a` (radians) in this order.
+    pub fn rotation(self, a: &[f64; 3]) -> UnitQuaternion<f64> {
+        let axis = |k: usize| match k {
+            0 => Vector3::x_axis(),
+            1 => Vector3::y_axis(),
+            _ => Vector3::z_axis(),
+        };
+        UnitQuaternion::from_axis_angle(&axis(self.0[0]), a[0])
+            * UnitQuaternion::from_axis_angle(&axis(self.0[1]), a[1])
+            * UnitQuaternion::from_axis_angle(&axis(self.0[2]), a[2])
+    }
+}
+
+fn push_vec(out: &mut String, v: &Vector3<f64>, scale: f64) {
+    let _ = write!(out, "{:.9} {:.9} {:.9}", v.x * scale, v.y * scale, v.z * scale);
+}
+
+/// Writes the BVH of `sk`.
+pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+    let scale = units.scale();
+    let nodes = &rig.nodes;
+    let nn = nodes.len();
+    let origin = |i: usize| nodes[i].rest.translation.vector;
+    let mut children = vec![Vec::new(); nn];
+    for (i, n) in nodes.iter().enumerate() {
+        if let Some(p) = n.parent {
+            children[p].push(i);
+        }
+    }
+    // Every joint's Euler order: hinges put their axis first.
+    let mut order = vec![EulerOrder::ZXY; nn];
+    for (i, n) in nodes.iter().enumerate() {
+        if let NodeKind::Joint(j) = n.kind {
+            if let JointKind::Revolute { axis_in_parent, .. } = &sk.joints[j].kind {
+                let parent_ref = rig.poses[sk.reference_frame][sk.joints[j].parent];
+                order[i] = EulerOrder::for_hinge(&(parent_ref.rotation * axis_in_parent));
+            }
+        }
+    }
+    let mut text = String::with_capacity(64 * nn + sk.frame_count * nn * 40);
+    text.push_str("HIERARCHY\n");
+    // Depth-first, with each node's channels in file order.
+    let mut channel_nodes = Vec::new();
+    fn emit(
+        i: usize,
+        depth: usize,
+        nodes: &[super::rig::RigNode],
+        children: &[Vec<usize>],
+        order: &[EulerOrder],
+        scale: f64,
+        origin: &dyn Fn(usize) -> Vector3<f64>,
+        text: &mut String,
+        channel_nodes: &mut Vec<usize>,
+    ) {
+        let pad = "  ".repeat(depth);
+        let n = &nodes[i];
+        match n.kind {
+            NodeKind::Root => {
+                // OFFSET 0 and absolute position channels: both readings of the root (offset
+                // plus channels, or channels alone) then agree.
+                let _ = write!(text, "ROOT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                push_vec(text, &Vector3::zeros(), scale);
+                let _ =
+                    writeln!(text, "\n{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation");
+            }
+            NodeKind::Joint(_) => {
+                let _ = write!(text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                push_vec(text, &(origin(i) - origin(n.parent.unwrap_or(0))), scale);
+                let _ = writeln!(text, "\n{pad}  CHANNELS 3 {}", order[i].channels());
+            }
+            NodeKind::End(_) => {
+                let _ = write!(text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
+                push_vec(text, &(origin(i) - origin(n.parent.unwrap_or(0))), scale);
+                let _ = writeln!(text, "\n{pad}}}");
+                return;
+            }
+        }
+        channel_nodes.push(i);
+        for &c in &children[i] {
+            emit(c, depth + 1, nodes, children, order, scale, origin, text, channel_nodes);
+        }
+        let _ = writeln!(text, "{pad}}}");
+    }
+    emit(0, 0, nodes, &children, &order, scale, &origin, &mut text, &mut channel_nodes);
+    let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {:.12}\n", sk.frame_count, 1.0 / sk.frame_rate);
+    out.write_all(text.as_bytes())?;
+
+    // Each segment's rotation since the reference frame, relative to its parent's.
+    let reference: Vec<UnitQuaternion<f64>> = rig.poses[sk.reference_frame].iter().map(|p| p.rotation).collect();
+    let mut previous: Vec<[f64; 3]> = vec![[0.0; 3]; nn];
+    let mut line = String::with_capacity(nn * 40);
+    for f in 0..sk.frame_count {
+        line.clear();
+        let poses = &rig.poses[f];
+        let delta = |i: usize| poses[nodes[i].segment].rotation * reference[nodes[i].segment].inverse();
+        for (k, &i) in channel_nodes.iter().enumerate() {
+            let local = match nodes[i].parent {
+                Some(p) => delta(p).inverse() * delta(i),
+                None => delta(i),
+            };
+            if k == 0 {
+                push_vec(&mut line, &(poses[0].translation.vector), scale);
+                line.push(' ');
+            }
+            let mut a = order[i].angles(&local);
+            // Keep each channel continuous: no jumps of a full turn between frames.
+            if f > 0 {
+                for c in 0..3 {
+                    let turn = std::f64::consts::TAU;
+                    a[c] += turn * ((previous[i][c] - a[c]) / turn).round();
+                }
+            }
+            previous[i] = a;
+            let _ = write!(line, "{:.6} {:.6} {:.6}", a[0].to_degrees(), a[1].to_degrees(), a[2].to_degrees());
+            line.push(if k + 1 == channel_nodes.len() { '\n' } else { ' ' });
+        }
+        out.write_all(line.as_bytes())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn euler_angles_rebuild_the_rotation(x in -3.0..3.0f64, y in -3.0..3.0f64, z in -3.0..3.0f64, o in 0usize..6) {
+            let orders = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
+            let order = EulerOrder(orders[o]);
+            let q = UnitQuaternion::from_scaled_axis(Vector3::new(x, y, z) * 0.5);
+            let back = order.rotation(&order.angles(&q));
+            prop_assert!(back.angle_to(&q) < 1e-9, "{:?} {:?}", order, q);
+        }
+    }
+
+    #[test]
+    fn a_hinge_about_its_first_axis_stays_away_from_gimbal_lock() {
+        let axis = Vector3::new(0.98, 0.1, -0.17).normalize();
+        let order = EulerOrder::for_hinge(&axis);
+        for deg in [0.0, 45.0, 90.0, 135.0] {
+            let q = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), f64::to_radians(deg));
+            let a = order.angles(&q);
+            assert!(a[1].abs() < 30f64.to_radians(), "{deg}: middle angle {:?}", a);
+            assert_relative_eq!(order.rotation(&a).angle_to(&q), 0.0, epsilon = 1e-12);
+        }
+    }
+}

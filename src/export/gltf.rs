@@ -1,0 +1,359 @@
+//! The rigged, animated glTF 2.0 (`.glb`, or `.gltf` with a `.bin` beside it), built with
+//! `gltf-json`. Y-up, metres, f32 — the only place these conversions happen.
+//!
+//! Nodes: the root segment's node carries the root's motion; one node per joint at its joint
+//! point, child of the previous joint's node; `<segment>_end` leaves. One skin over all of
+//! them, whose inverse bind matrices are computed from exactly the rest transforms written;
+//! one animation, linear, one key per frame.
+
+use super::rig::{NodeKind, Rig};
+use crate::skeleton::Skeleton;
+use gltf_json as json;
+use json::validation::{Checked::Valid, USize64};
+use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use std::collections::BTreeMap;
+
+/// What to put in the file besides the rig and its animation.
+#[derive(Debug, Clone, Copy)]
+pub struct GltfOptions {
+    /// A skinned mesh of one shape per bone, so that any viewer shows the rig.
+    pub mesh: bool,
+}
+
+/// The binary buffer being filled, with its views.
+struct Bin {
+    data: Vec<u8>,
+    views: Vec<json::buffer::View>,
+}
+
+impl Bin {
+    fn view(&mut self, bytes: &[u8], target: Option<json::buffer::Target>) -> json::Index<json::buffer::View> {
+        while self.data.len() % 4 != 0 {
+            self.data.push(0);
+        }
+        let offset = self.data.len();
+        self.data.extend_from_slice(bytes);
+        self.views.push(json::buffer::View {
+            buffer: json::Index::new(0),
+            byte_length: USize64::from(bytes.len()),
+            byte_offset: Some(USize64::from(offset)),
+            byte_stride: None,
+            name: None,
+            target: target.map(Valid),
+            extensions: None,
+            extras: Default::default(),
+        });
+        json::Index::new(self.views.len() as u32 - 1)
+    }
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn accessor(
+    view: json::Index<json::buffer::View>,
+    count: usize,
+    component: json::accessor::ComponentType,
+    kind: json::accessor::Type,
+    bounds: Option<(Vec<f32>, Vec<f32>)>,
+) -> json::Accessor {
+    let (min, max) = match bounds {
+        Some((lo, hi)) => (Some(json::Value::from(lo)), Some(json::Value::from(hi))),
+        None => (None, None),
+    };
+    json::Accessor {
+        buffer_view: Some(view),
+        byte_offset: None,
+        count: USize64::from(count),
+        component_type: Valid(json::accessor::GenericComponentType(component)),
+        extensions: None,
+        extras: Default::default(),
+        type_: Valid(kind),
+        min,
+        max,
+        name: None,
+        normalized: false,
+        sparse: None,
+    }
+}
+
+/// Component-wise bounds of `dim`-vectors stored flat in `v`.
+fn bounds(v: &[f32], dim: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut lo = vec![f32::INFINITY; dim];
+    let mut hi = vec![f32::NEG_INFINITY; dim];
+    for chunk in v.chunks(dim) {
+        for k in 0..dim {
+            lo[k] = lo[k].min(chunk[k]);
+            hi[k] = hi[k].max(chunk[k]);
+        }
+    }
+    (lo, hi)
+}
+
+/// A rest transform as glTF stores it: f32 translation and unit rotation.
+#[derive(Clone, Copy)]
+struct Trs {
+    t: [f32; 3],
+    r: [f32; 4],
+}
+
+fn to_trs(iso: &Isometry3<f64>) -> Trs {
+    let t = iso.translation.vector;
+    let q = iso.rotation;
+    let mut r = [q.i as f32, q.j as f32, q.k as f32, q.w as f32];
+    let n = r.iter().map(|x| x * x).sum::<f32>().sqrt();
+    r.iter_mut().for_each(|x| *x /= n);
+    Trs { t: [t.x as f32, t.y as f32, t.z as f32], r }
+}
+
+/// The transform a reader rebuilds from the f32 values written.
+fn from_trs(trs: &Trs) -> Isometry3<f64> {
+    let [x, y, z, w] = trs.r.map(f64::from);
+    Isometry3::from_parts(
+        Translation3::new(trs.t[0] as f64, trs.t[1] as f64, trs.t[2] as f64),
+        UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)),
+    )
+}
+
+/// An octahedral bone from the node origin along +Y, `length` long (as Blender draws bones).
+fn bone_shape(length: f64) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
+    let l = length.max(0.02);
+    let (w, h) = (0.08 * l, 0.15 * l);
+    let v = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(w, h, w),
+        Vector3::new(w, h, -w),
+        Vector3::new(-w, h, -w),
+        Vector3::new(-w, h, w),
+        Vector3::new(0.0, l, 0.0),
+    ];
+    let f = vec![[0, 2, 1], [0, 3, 2], [0, 4, 3], [0, 1, 4], [5, 1, 2], [5, 2, 3], [5, 3, 4], [5, 4, 1]];
+    (v, f)
+}
+
+/// Builds the document and its binary buffer. `uri` names the buffer file for `.gltf`
+/// output (`None` for `.glb`, where it is embedded).
+pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -> (json::Root, Vec<u8>) {
+    let nf = sk.frame_count;
+    let nn = rig.nodes.len();
+    let mut bin = Bin { data: Vec::new(), views: Vec::new() };
+    let mut root = json::Root::default();
+    root.asset = json::Asset {
+        generator: Some(format!("kinsynth {}", env!("CARGO_PKG_VERSION"))),
+        version: "2.0".into(),
+        ..Default::default()
+    };
+
+    // Rest pose: the reference frame, as written in f32; the global rest transforms (and so
+    // the inverse bind matrices) are rebuilt from those very values.
+    let rest_local = rig.local(sk.reference_frame);
+    let rest_trs: Vec<Trs> = rest_local.iter().map(to_trs).collect();
+    let mut rest_global: Vec<Isometry3<f64>> = Vec::with_capacity(nn);
+    for (i, n) in rig.nodes.iter().enumerate() {
+        let local = from_trs(&rest_trs[i]);
+        rest_global.push(match n.parent {
+            Some(p) => rest_global[p] * local,
+            None => local,
+        });
+    }
+    let mut children: Vec<Vec<json::Index<json::Node>>> = vec![Vec::new(); nn];
+    for (i, n) in rig.nodes.iter().enumerate() {
+        if let Some(p) = n.parent {
+            children[p].push(json::Index::new(i as u32));
+        }
+    }
+    for (i, n) in rig.nodes.iter().enumerate() {
+        root.nodes.push(json::Node {
+            name: Some(n.name.clone()),
+            translation: Some(rest_trs[i].t),
+            rotation: Some(json::scene::UnitQuaternion(rest_trs[i].r)),
+            children: if children[i].is_empty() { None } else { Some(children[i].clone()) },
+            ..Default::default()
+        });
+    }
+
+    // Animation: times, the root's translation, every root and joint node's rotation.
+    let times: Vec<f32> = (0..nf).map(|f| (f as f64 / sk.frame_rate) as f32).collect();
+    let animated: Vec<usize> = (0..nn).filter(|&i| !matches!(rig.nodes[i].kind, NodeKind::End(_))).collect();
+    let mut rotations: Vec<Vec<f32>> = vec![Vec::with_capacity(4 * nf); animated.len()];
+    let mut root_t: Vec<f32> = Vec::with_capacity(3 * nf);
+    for f in 0..nf {
+        let local = rig.local(f);
+        let t = local[0].translation.vector;
+        root_t.extend([t.x as f32, t.y as f32, t.z as f32]);
+        for (k, &i) in animated.iter().enumerate() {
+            let mut r = to_trs(&local[i]).r;
+            let out = &mut rotations[k];
+            // Neighbouring keys on the same side of the quaternion double cover.
+            if f > 0 {
+                let prev = &out[out.len() - 4..];
+                if prev.iter().zip(&r).map(|(a, b)| a * b).sum::<f32>() < 0.0 {
+                    r.iter_mut().for_each(|x| *x = -*x);
+                }
+            }
+            out.extend(r);
+        }
+    }
+    use json::accessor::{ComponentType as C, Type as T};
+    let time_view = bin.view(&f32_bytes(&times), None);
+    root.accessors.push(accessor(time_view, nf, C::F32, T::Scalar, Some(bounds(&times, 1))));
+    let time_acc = json::Index::new(root.accessors.len() as u32 - 1);
+    let mut samplers = Vec::new();
+    let mut channels = Vec::new();
+    let mut channel = |root: &mut json::Root, bin: &mut Bin, node: usize, data: &[f32], kind: T, path| {
+        let view = bin.view(&f32_bytes(data), None);
+        root.accessors.push(accessor(view, nf, C::F32, kind, None));
+        samplers.push(json::animation::Sampler {
+            input: time_acc,
+            output: json::Index::new(root.accessors.len() as u32 - 1),
+            interpolation: Valid(json::animation::Interpolation::Linear),
+            extensions: None,
+            extras: Default::default(),
+        });
+        channels.push(json::animation::Channel {
+            sampler: json::Index::new(samplers.len() as u32 - 1),
+            target: json::animation::Target {
+                node: json::Index::new(node as u32),
+                path: Valid(path),
+                extensions: None,
+                extras: Default::default(),
+            },
+            extensions: None,
+            extras: Default::default(),
+        });
+    };
+    channel(&mut root, &mut bin, 0, &root_t, T::Vec3, json::animation::Property::Translation);
+    for (k, &i) in animated.iter().enumerate() {
+        channel(&mut root, &mut bin, i, &rotations[k], T::Vec4, json::animation::Property::Rotation);
+    }
+    root.animations.push(json::Animation {
+        name: Some("motion".into()),
+        channels,
+        samplers,
+        extensions: None,
+        extras: Default::default(),
+    });
+
+    // One skin over all rig nodes.
+    let ibm: Vec<f32> = rest_global
+        .iter()
+        .flat_map(|g| {
+            let m: Matrix4<f64> = g.inverse().to_homogeneous();
+            m.as_slice().iter().map(|&x| x as f32).collect::<Vec<f32>>()
+        })
+        .collect();
+    let ibm_view = bin.view(&f32_bytes(&ibm), None);
+    root.accessors.push(accessor(ibm_view, nn, C::F32, T::Mat4, None));
+    root.skins.push(json::Skin {
+        inverse_bind_matrices: Some(json::Index::new(root.accessors.len() as u32 - 1)),
+        joints: (0..nn as u32).map(json::Index::new).collect(),
+        skeleton: Some(json::Index::new(0)),
+        name: Some("skeleton".into()),
+        extensions: None,
+        extras: Default::default(),
+    });
+    let mut scene_nodes = vec![json::Index::new(0)];
+
+    if opts.mesh {
+        let (mut pos, mut joints, mut weights, mut idx) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (i, n) in rig.nodes.iter().enumerate() {
+            if matches!(n.kind, NodeKind::End(_)) {
+                continue;
+            }
+            let (verts, faces) = bone_shape(n.length);
+            let base = (pos.len() / 3) as u32;
+            for v in verts {
+                let p = rest_global[i] * Point3::from(v);
+                pos.extend([p.x as f32, p.y as f32, p.z as f32]);
+                joints.extend([i as u16, 0, 0, 0]);
+                weights.extend([1.0f32, 0.0, 0.0, 0.0]);
+            }
+            for f in faces {
+                idx.extend(f.map(|k| k + base));
+            }
+        }
+        let count = pos.len() / 3;
+        let mut attributes = BTreeMap::new();
+        let view = bin.view(&f32_bytes(&pos), Some(json::buffer::Target::ArrayBuffer));
+        root.accessors.push(accessor(view, count, C::F32, T::Vec3, Some(bounds(&pos, 3))));
+        attributes.insert(Valid(json::mesh::Semantic::Positions), json::Index::new(root.accessors.len() as u32 - 1));
+        let joint_bytes: Vec<u8> = joints.iter().flat_map(|j| j.to_le_bytes()).collect();
+        let view = bin.view(&joint_bytes, Some(json::buffer::Target::ArrayBuffer));
+        root.accessors.push(accessor(view, count, C::U16, T::Vec4, None));
+        attributes.insert(Valid(json::mesh::Semantic::Joints(0)), json::Index::new(root.accessors.len() as u32 - 1));
+        let view = bin.view(&f32_bytes(&weights), Some(json::buffer::Target::ArrayBuffer));
+        root.accessors.push(accessor(view, count, C::F32, T::Vec4, None));
+        attributes.insert(Valid(json::mesh::Semantic::Weights(0)), json::Index::new(root.accessors.len() as u32 - 1));
+        let idx_bytes: Vec<u8> = idx.iter().flat_map(|i| i.to_le_bytes()).collect();
+        let view = bin.view(&idx_bytes, Some(json::buffer::Target::ElementArrayBuffer));
+        root.accessors.push(accessor(view, idx.len(), C::U32, T::Scalar, None));
+        let indices = Some(json::Index::new(root.accessors.len() as u32 - 1));
+        root.meshes.push(json::Mesh {
+            name: Some("bones".into()),
+            primitives: vec![json::mesh::Primitive {
+                attributes,
+                indices,
+                material: None,
+                mode: Valid(json::mesh::Mode::Triangles),
+                targets: None,
+                extensions: None,
+                extras: Default::default(),
+            }],
+            weights: None,
+            extensions: None,
+            extras: Default::default(),
+        });
+        root.nodes.push(json::Node {
+            name: Some("bones".into()),
+            mesh: Some(json::Index::new(0)),
+            skin: Some(json::Index::new(0)),
+            ..Default::default()
+        });
+        scene_nodes.push(json::Index::new(root.nodes.len() as u32 - 1));
+    }
+    root.scenes.push(json::Scene {
+        name: Some("kinsynth".into()),
+        nodes: scene_nodes,
+        extensions: None,
+        extras: Default::default(),
+    });
+    root.scene = Some(json::Index::new(0));
+    while bin.data.len() % 4 != 0 {
+        bin.data.push(0);
+    }
+    root.buffers.push(json::Buffer {
+        byte_length: USize64::from(bin.data.len()),
+        name: None,
+        uri,
+        extensions: None,
+        extras: Default::default(),
+    });
+    root.buffer_views = bin.views;
+    (root, bin.data)
+}
+
+/// Writes a `.glb`: the JSON chunk and the buffer in one file.
+pub fn write_glb(sk: &Skeleton, rig: &Rig, opts: GltfOptions, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+    let (root, bin) = build(sk, rig, opts, None);
+    let json = json::serialize::to_vec(&root).map_err(std::io::Error::other)?;
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header { magic: *b"glTF", version: 2, length: 0 },
+        json: json.into(),
+        bin: Some(bin.into()),
+    };
+    let bytes = glb.to_vec().map_err(std::io::Error::other)?;
+    out.write_all(&bytes)
+}
+
+/// The `.gltf` JSON (whose buffer is `bin_name`) and the `.bin` content.
+pub fn gltf_and_bin(
+    sk: &Skeleton,
+    rig: &Rig,
+    opts: GltfOptions,
+    bin_name: &str,
+) -> std::io::Result<(Vec<u8>, Vec<u8>)> {
+    let (root, bin) = build(sk, rig, opts, Some(bin_name.to_owned()));
+    let json = json::serialize::to_vec_pretty(&root).map_err(std::io::Error::other)?;
+    Ok((json, bin))
+}
