@@ -8,7 +8,7 @@
 //! hand it a skeleton would be to format and re-parse the whole file, rounding the motion to
 //! f32 on the way. The tests read our files back with `bvh_anim`'s reader instead.
 
-use super::rig::{NodeKind, Rig};
+use super::rig::{NodeKind, Rig, RigNode};
 use crate::skeleton::{JointKind, Skeleton};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use std::fmt::Write as _;
@@ -83,6 +83,61 @@ impl EulerOrder {
     }
 }
 
+/// The HIERARCHY section being written, depth-first; it records the nodes with channels in
+/// file order.
+struct Hierarchy<'a> {
+    nodes: &'a [RigNode],
+    children: &'a [Vec<usize>],
+    order: &'a [EulerOrder],
+    scale: f64,
+    text: &'a mut String,
+    channel_nodes: Vec<usize>,
+}
+
+impl Hierarchy<'_> {
+    fn origin(&self, i: usize) -> Vector3<f64> {
+        self.nodes[i].rest.translation.vector
+    }
+
+    fn offset_from_parent(&self, i: usize) -> Vector3<f64> {
+        self.origin(i) - self.origin(self.nodes[i].parent.unwrap_or(0))
+    }
+
+    fn emit(&mut self, i: usize, depth: usize) {
+        let pad = "  ".repeat(depth);
+        let n = &self.nodes[i];
+        match n.kind {
+            NodeKind::Root => {
+                // OFFSET 0 and absolute position channels: both readings of the root (offset
+                // plus channels, or channels alone) then agree.
+                let _ = write!(self.text, "ROOT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                push_vec(self.text, &Vector3::zeros(), self.scale);
+                let _ = writeln!(
+                    self.text,
+                    "\n{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+                );
+            }
+            NodeKind::Joint(_) => {
+                let _ = write!(self.text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                push_vec(self.text, &self.offset_from_parent(i), self.scale);
+                let _ = writeln!(self.text, "\n{pad}  CHANNELS 3 {}", self.order[i].channels());
+            }
+            NodeKind::End(_) => {
+                let _ = write!(self.text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
+                push_vec(self.text, &self.offset_from_parent(i), self.scale);
+                let _ = writeln!(self.text, "\n{pad}}}");
+                return;
+            }
+        }
+        self.channel_nodes.push(i);
+        let children = self.children;
+        for &c in &children[i] {
+            self.emit(c, depth + 1);
+        }
+        let _ = writeln!(self.text, "{pad}}}");
+    }
+}
+
 fn push_vec(out: &mut String, v: &Vector3<f64>, scale: f64) {
     let _ = write!(out, "{:.9} {:.9} {:.9}", v.x * scale, v.y * scale, v.z * scale);
 }
@@ -92,7 +147,6 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
     let scale = units.scale();
     let nodes = &rig.nodes;
     let nn = nodes.len();
-    let origin = |i: usize| nodes[i].rest.translation.vector;
     let mut children = vec![Vec::new(); nn];
     for (i, n) in nodes.iter().enumerate() {
         if let Some(p) = n.parent {
@@ -111,49 +165,10 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
     }
     let mut text = String::with_capacity(64 * nn + sk.frame_count * nn * 40);
     text.push_str("HIERARCHY\n");
-    // Depth-first, with each node's channels in file order.
-    let mut channel_nodes = Vec::new();
-    fn emit(
-        i: usize,
-        depth: usize,
-        nodes: &[super::rig::RigNode],
-        children: &[Vec<usize>],
-        order: &[EulerOrder],
-        scale: f64,
-        origin: &dyn Fn(usize) -> Vector3<f64>,
-        text: &mut String,
-        channel_nodes: &mut Vec<usize>,
-    ) {
-        let pad = "  ".repeat(depth);
-        let n = &nodes[i];
-        match n.kind {
-            NodeKind::Root => {
-                // OFFSET 0 and absolute position channels: both readings of the root (offset
-                // plus channels, or channels alone) then agree.
-                let _ = write!(text, "ROOT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
-                push_vec(text, &Vector3::zeros(), scale);
-                let _ =
-                    writeln!(text, "\n{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation");
-            }
-            NodeKind::Joint(_) => {
-                let _ = write!(text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
-                push_vec(text, &(origin(i) - origin(n.parent.unwrap_or(0))), scale);
-                let _ = writeln!(text, "\n{pad}  CHANNELS 3 {}", order[i].channels());
-            }
-            NodeKind::End(_) => {
-                let _ = write!(text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
-                push_vec(text, &(origin(i) - origin(n.parent.unwrap_or(0))), scale);
-                let _ = writeln!(text, "\n{pad}}}");
-                return;
-            }
-        }
-        channel_nodes.push(i);
-        for &c in &children[i] {
-            emit(c, depth + 1, nodes, children, order, scale, origin, text, channel_nodes);
-        }
-        let _ = writeln!(text, "{pad}}}");
-    }
-    emit(0, 0, nodes, &children, &order, scale, &origin, &mut text, &mut channel_nodes);
+    let mut h =
+        Hierarchy { nodes, children: &children, order: &order, scale, text: &mut text, channel_nodes: Vec::new() };
+    h.emit(0, 0);
+    let channel_nodes = h.channel_nodes;
     let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {:.12}\n", sk.frame_count, 1.0 / sk.frame_rate);
     out.write_all(text.as_bytes())?;
 

@@ -138,10 +138,12 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
     let nf = sk.frame_count;
     let nn = rig.nodes.len();
     let mut bin = Bin { data: Vec::new(), views: Vec::new() };
-    let mut root = json::Root::default();
-    root.asset = json::Asset {
-        generator: Some(format!("kinsynth {}", env!("CARGO_PKG_VERSION"))),
-        version: "2.0".into(),
+    let mut root = json::Root {
+        asset: json::Asset {
+            generator: Some(format!("kinsynth {}", env!("CARGO_PKG_VERSION"))),
+            version: "2.0".into(),
+            ..Default::default()
+        },
         ..Default::default()
     };
 
