@@ -107,27 +107,54 @@ impl Layout {
     }
 }
 
-/// Factors in place the symmetric positive (semi)definite `h` (row-major n×n, lower
-/// triangle used) whose pattern is given by `couples`, into its Cholesky factor L.
-fn sparse_cholesky(h: &mut [f64], n: usize, couples: &[Vec<usize>]) {
-    for j in 0..n {
-        let d = h[j * n + j];
-        let l = if d > 1e-12 { d } else { 1e-12 }.sqrt();
-        h[j * n + j] = l;
-        for &i in &couples[j] {
-            h[i * n + j] /= l;
-        }
-        let cj = &couples[j];
-        for (ai, &a) in cj.iter().enumerate() {
-            let laj = h[a * n + j];
-            for &bb in &cj[..=ai] {
-                h[a * n + bb] -= laj * h[bb * n + j];
+/// The elimination plan of the sparse Cholesky factorisation: for each column j, the flat
+/// indices of the entries below the diagonal (`couples[j]`, row-major n×n) and of every entry
+/// its elimination updates, with the two column entries whose product it subtracts.
+struct CholeskyPlan {
+    below: Vec<Vec<u32>>,
+    updates: Vec<Vec<(u32, u8, u8)>>,
+}
+
+impl CholeskyPlan {
+    fn new(n: usize, couples: &[Vec<usize>]) -> CholeskyPlan {
+        let below = (0..n).map(|j| couples[j].iter().map(|&i| (i * n + j) as u32).collect()).collect();
+        let updates = (0..n)
+            .map(|j| {
+                let cj = &couples[j];
+                let mut u = Vec::with_capacity(cj.len() * (cj.len() + 1) / 2);
+                for (ai, &a) in cj.iter().enumerate() {
+                    for (bi, &b) in cj[..=ai].iter().enumerate() {
+                        u.push(((a * n + b) as u32, ai as u8, bi as u8));
+                    }
+                }
+                u
+            })
+            .collect();
+        CholeskyPlan { below, updates }
+    }
+
+    /// Factors in place the symmetric positive (semi)definite `h` (row-major n×n, lower
+    /// triangle used) into its Cholesky factor L.
+    fn factor(&self, h: &mut [f64], n: usize) {
+        let mut col = [0.0f64; 256];
+        for j in 0..n {
+            let d = h[j * n + j];
+            let l = if d > 1e-12 { d } else { 1e-12 }.sqrt();
+            h[j * n + j] = l;
+            let inv = 1.0 / l;
+            for (k, &i) in self.below[j].iter().enumerate() {
+                let v = h[i as usize] * inv;
+                h[i as usize] = v;
+                col[k] = v;
+            }
+            for &(t, a, b) in &self.updates[j] {
+                h[t as usize] -= col[a as usize] * col[b as usize];
             }
         }
     }
 }
 
-/// Solves `L Lᵀ x = b` in place with the factor from [`sparse_cholesky`].
+/// Solves `L Lᵀ x = b` in place with the factor from [`CholeskyPlan::factor`].
 fn sparse_cholesky_solve(l: &[f64], b: &mut [f64], n: usize, couples: &[Vec<usize>]) {
     for j in 0..n {
         b[j] /= l[j * n + j];
@@ -156,6 +183,7 @@ pub struct FrameSolver<'a> {
     g: Vec<f64>,
     poses: Vec<Isometry3<f64>>,
     seg_cost: Vec<f64>,
+    plan: CholeskyPlan,
     dx: Vec<f64>,
     trial: FrameState,
     /// The state the prior of left-out segments pulls towards (the previous frame's).
@@ -173,9 +201,10 @@ pub struct FrameSolver<'a> {
 /// The spread of the pull towards the previous frame on joints whose child is left out.
 pub const PRIOR_SIGMA_RAD: f64 = 0.05;
 
-/// A step smaller than this (radians or metres) ends the iteration: each step shrinks the
-/// error about a hundredfold, so what remains is about a micrometre.
-const CONVERGED: f64 = 1e-3;
+/// A step smaller than this (radians or metres) ends the iteration. Started from the motion
+/// of the frames before, a frame usually needs two steps; each shrinks the error tenfold or
+/// more (on exact data quadratically), so what remains is tens of micrometres at worst.
+const CONVERGED: f64 = 5e-4;
 
 /// The rotation vector of `q` (its log); a series in place of `atan2` for small angles, which
 /// is where the frame fit spends its time.
@@ -189,6 +218,12 @@ pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     } else {
         q.scaled_axis()
     }
+}
+
+/// `q` brought back to unit length: products of unit quaternions drift off it by rounding,
+/// and a drifted one scales what it rotates (a prediction from two frames multiplies three).
+pub fn unit(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::new_normalize(*q.quaternion())
 }
 
 /// The rotation `exp(w)`; a series in place of `sin`/`cos` for small angles.
@@ -221,6 +256,7 @@ fn inverse_left_jacobian(r: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
 impl<'a> FrameSolver<'a> {
     pub fn new(topo: &'a Topology, geom: &'a [JointGeometry], noise: &[Noise]) -> Self {
         let layout = Layout::new(topo, geom);
+        let plan = CholeskyPlan::new(layout.n, &layout.couples);
         let n = layout.n;
         let inv_sigma = noise.iter().map(|nz| (1.0 / nz.rotation_rad, 1.0 / nz.translation_m)).collect();
         FrameSolver {
@@ -232,6 +268,7 @@ impl<'a> FrameSolver<'a> {
             g: vec![0.0; n],
             poses: vec![Isometry3::identity(); topo.segments.len()],
             seg_cost: vec![0.0; topo.segments.len()],
+            plan,
             dx: vec![0.0; n],
             phi: vec![Vector6::zeros(); topo.segments.len()],
             inertia: vec![Matrix6::zeros(); topo.segments.len()],
@@ -448,7 +485,7 @@ impl<'a> FrameSolver<'a> {
         for i in 0..n {
             self.h[i * n + i] *= 1.0 + damping;
         }
-        sparse_cholesky(&mut self.h, n, &self.layout.couples);
+        self.plan.factor(&mut self.h, n);
     }
 
     /// The Gauss-Newton step for the current gradient and factored normal matrix.
@@ -469,12 +506,12 @@ impl<'a> FrameSolver<'a> {
                     let w = Vector3::new(dx[o], dx[o + 1], dx[o + 2]);
                     biggest = biggest.max(w.amax());
                     let parent = self.poses[joint.parent].rotation;
-                    st.rotations[j] = exp_rotation(&(parent.inverse() * w)) * st.rotations[j];
+                    st.rotations[j] = unit(&(exp_rotation(&(parent.inverse() * w)) * st.rotations[j]));
                 }
                 JointKind::Revolute { axis_in_parent, .. } => {
                     biggest = biggest.max(dx[o].abs());
                     st.angles[j] += dx[o];
-                    st.rotations[j] = exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j];
+                    st.rotations[j] = unit(&(exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j]));
                 }
             }
         }
@@ -484,7 +521,7 @@ impl<'a> FrameSolver<'a> {
         biggest = biggest.max(w.amax()).max(t.amax());
         st.root = Isometry3::from_parts(
             Translation3::from(st.root.translation.vector + t),
-            exp_rotation(&w) * st.root.rotation,
+            unit(&(exp_rotation(&w) * st.root.rotation)),
         );
         biggest
     }
@@ -501,35 +538,47 @@ impl<'a> FrameSolver<'a> {
         self.forward(st);
         let mut cost = self.linearize(st, meas, used, true);
         self.factor(damping);
+        // Whether the factored normal matrix was built at `st` itself.
+        let mut fresh = true;
         let mut trial = std::mem::replace(&mut self.trial, st.clone());
         let mut current = true;
-        for _ in 0..30 {
+        for _ in 0..40 {
             self.step();
             trial.clone_from(st);
             let dx = std::mem::take(&mut self.dx);
             let change = self.apply(&mut trial, &dx);
             self.dx = dx;
             self.forward(&trial);
+            if change < CONVERGED {
+                // A step this small cannot make things worse; take it without a new gradient.
+                st.clone_from(&trial);
+                for s in 0..meas.len() {
+                    self.seg_cost[s] = if used[s] { self.residual(s, meas[s].as_ref().unwrap()).1 } else { 0.0 };
+                }
+                current = true;
+                break;
+            }
             let new_cost = self.linearize(&trial, meas, used, false);
             let worse = new_cost > cost * (1.0 + 1e-9) && new_cost > 1e-24;
             if !worse {
                 st.clone_from(&trial);
                 cost = new_cost;
                 current = true;
-                if change < CONVERGED {
-                    break;
-                }
+                fresh = false;
                 continue;
             }
-            // The step made things worse: rebuild the normal matrix here, damp harder.
-            damping *= 100.0;
-            if damping > 1e6 {
-                current = false;
-                break;
+            // The step made things worse: first a normal matrix built here, then more damping.
+            if fresh {
+                damping *= 100.0;
+                if damping > 1e6 {
+                    current = false;
+                    break;
+                }
             }
             self.forward(st);
             cost = self.linearize(st, meas, used, true);
             self.factor(damping);
+            fresh = true;
             current = true;
         }
         self.trial = trial;
@@ -596,11 +645,49 @@ impl<'a> FrameSolver<'a> {
             out[s] = match (&meas[s], used[s]) {
                 (Some(m), true) => {
                     let p = &self.poses[s];
-                    ((p.translation.vector - m.translation.vector).norm(), p.rotation.angle_to(&m.rotation))
+                    (
+                        (p.translation.vector - m.translation.vector).norm(),
+                        log_rotation(&(p.rotation * m.rotation.inverse())).norm(),
+                    )
                 }
                 _ => (0.0, 0.0),
             };
         }
+    }
+
+    /// Replaces the closed-form start `st` by the motion of the two frames before it carried on
+    /// at constant velocity (`last`, then `before`), wherever the two agree to within 0.02 rad
+    /// or 2 cm (a few times the noise): that start is closer, holding fitted, not raw, noise.
+    pub fn predict(&self, st: &mut FrameState, last: &FrameState, before: &FrameState) {
+        const TOL_RAD: f64 = 0.02;
+        for (j, g) in self.geom.iter().enumerate() {
+            match &g.kind {
+                JointKind::Spherical => {
+                    let q = unit(&(last.rotations[j] * before.rotations[j].inverse() * last.rotations[j]));
+                    if q.angle_to(&st.rotations[j]) < TOL_RAD {
+                        st.rotations[j] = q;
+                    }
+                }
+                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let a = 2.0 * last.angles[j] - before.angles[j];
+                    if (a - st.angles[j]).abs() < TOL_RAD {
+                        st.angles[j] = a;
+                        st.rotations[j] =
+                            UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), a) * zero_rotation;
+                    }
+                }
+            }
+        }
+        let t = 2.0 * last.root.translation.vector - before.root.translation.vector;
+        let r = unit(&(last.root.rotation * before.root.rotation.inverse() * last.root.rotation));
+        if (t - st.root.translation.vector).norm() < 0.02 && r.angle_to(&st.root.rotation) < TOL_RAD {
+            st.root = Isometry3::from_parts(Translation3::from(t), r);
+        }
+    }
+
+    /// Makes `st` what joints whose child is left out are pulled towards.
+    pub fn hold(&mut self, st: &FrameState) {
+        self.prior.clone_from(st);
     }
 
     /// The spread of the pull on joints whose child is left out, in radians.
@@ -713,6 +800,119 @@ mod tests {
             };
             let fd = (cost(1.0) - cost(-1.0)) / (2.0 * eps) / 2.0;
             assert!((fd - grad[i]).abs() < 1e-4 * (1.0 + fd.abs()), "var {i}: fd {fd} analytic {} (c0 {c0})", grad[i]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod hessian_tests {
+    use super::*;
+    use crate::generate::{GenerateOptions, generate};
+
+    /// At a zero-residual state the normal matrix is the Hessian of half the cost: its
+    /// product with any direction matches the finite-difference change of the gradient.
+    #[test]
+    fn normal_matrix_matches_gradient_differences() {
+        let topo = Topology::human();
+        let g = generate(&topo, &GenerateOptions { frames: 3, ..Default::default() });
+        let geom: Vec<JointGeometry> = g
+            .truth
+            .joints
+            .iter()
+            .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
+            .collect();
+        let noise = vec![Noise { translation_m: 0.001, rotation_rad: 0.01 }; topo.segments.len()];
+        let mut solver = FrameSolver::new(&topo, &geom, &noise);
+        let meas: Vec<Option<Isometry3<f64>>> = g.truth.segment_poses(1).unwrap().into_iter().map(Some).collect();
+        let used = vec![true; meas.len()];
+        let st = FrameState {
+            root: g.truth.root_poses[1].unwrap(),
+            rotations: g.truth.joints.iter().map(|j| j.relative_rotations[1]).collect(),
+            angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(1).copied().unwrap_or(0.0)).collect(),
+        };
+        solver.forward(&st);
+        solver.linearize(&st, &meas, &used, true);
+        let n = solver.layout.n;
+        let h = solver.h.clone();
+        let full = |i: usize, k: usize| if i >= k { h[i * n + k] } else { h[k * n + i] };
+        for k in 0..n {
+            let eps = 1e-6;
+            let mut grad_at = |sign: f64| {
+                let mut s2 = st.clone();
+                let mut dx = vec![0.0; n];
+                dx[k] = sign * eps;
+                solver.forward(&s2);
+                solver.apply(&mut s2, &dx);
+                solver.forward(&s2);
+                solver.linearize(&s2, &meas, &used, false);
+                solver.g.clone()
+            };
+            let (gp, gm) = (grad_at(1.0), grad_at(-1.0));
+            for i in 0..n {
+                let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                let an = full(i, k);
+                assert!((fd - an).abs() < 1e-3 * (1.0 + an.abs()), "H[{i}][{k}]: fd {fd} analytic {an}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod convergence_tests {
+    use super::*;
+    use crate::generate::{GenerateOptions, generate};
+    use rand::{Rng, SeedableRng};
+
+    /// From a start a few degrees off in every joint, the fit of an exact frame reaches it.
+    #[test]
+    fn converges_from_a_perturbed_start() {
+        let topo = Topology::human();
+        let g = generate(&topo, &GenerateOptions { frames: 60, ..Default::default() });
+        let geom: Vec<JointGeometry> = g
+            .truth
+            .joints
+            .iter()
+            .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
+            .collect();
+        let noise = vec![Noise::FLOOR; topo.segments.len()];
+        let mut solver = FrameSolver::new(&topo, &geom, &noise);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for f in (0..60).step_by(7) {
+            let meas: Vec<Option<Isometry3<f64>>> = g.truth.segment_poses(f).unwrap().into_iter().map(Some).collect();
+            let used = vec![true; meas.len()];
+            let truth = FrameState {
+                root: g.truth.root_poses[f].unwrap(),
+                rotations: g.truth.joints.iter().map(|j| j.relative_rotations[f]).collect(),
+                angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(f).copied().unwrap_or(0.0)).collect(),
+            };
+            let mut st = truth.clone();
+            for (j, geo) in geom.iter().enumerate() {
+                match &geo.kind {
+                    JointKind::Spherical => {
+                        let w = Vector3::new(
+                            rng.random_range(-0.05..0.05),
+                            rng.random_range(-0.05..0.05),
+                            rng.random_range(-0.05..0.05),
+                        );
+                        st.rotations[j] = UnitQuaternion::from_scaled_axis(w) * st.rotations[j];
+                    }
+                    JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                        st.angles[j] += rng.random_range(-0.05..0.05);
+                        st.rotations[j] =
+                            UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), st.angles[j])
+                                * zero_rotation;
+                    }
+                }
+            }
+            solver.hold(&st);
+            solver.fit(&mut st, &meas, &used);
+            solver.forward(&st);
+            let fitted: Vec<Isometry3<f64>> = solver.poses.clone();
+            solver.forward(&truth);
+            for (s, (a, b)) in fitted.iter().zip(&solver.poses).enumerate() {
+                let d = (a.translation.vector - b.translation.vector).norm();
+                assert!(d < 1e-6, "frame {f}, segment {s}: {d:.3e} m off");
+            }
         }
     }
 }

@@ -48,6 +48,9 @@ pub struct JointFit {
     pub residual_rms_m: f64,
     /// Frames (capture indices) whose sample the robust fit rejected.
     pub outlier_frames: Vec<usize>,
+    /// The robust scales of the final fit: of the point residual (metres) and, for a revolute
+    /// joint, of the axis residual (radians).
+    pub scales: (f64, Option<f64>),
     /// Revolute: the motion itself fixed the point along the axis (it turns about other axes).
     /// Spherical: always true, unless the joint never moved.
     pub point_from_motion: bool,
@@ -61,24 +64,51 @@ const LOOSE_AXIS_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// A centre whose standard error exceeds this gets a warning.
 const LOOSE_CENTRE_M: f64 = 0.005;
 
+impl JointFit {
+    /// The frames of `s` whose sample this fit rejects (zero Tukey weight): the point carried
+    /// by the two segments, or for a hinge the axis, disagrees by more than the cut-off.
+    pub fn outliers_in(&self, s: &JointSamples) -> Vec<usize> {
+        let (pos, axis) = self.scales;
+        let hinge = match (&self.kind, axis) {
+            (JointKind::Revolute { axis_in_parent, axis_in_child, .. }, Some(sa)) => {
+                Some((axis_in_parent, axis_in_child, sa))
+            }
+            _ => None,
+        };
+        let mut out = Vec::new();
+        for ((&f, rel), r) in s.frames.iter().zip(&s.relative).zip(&s.matrices) {
+            let bad_point = (self.u - r * self.v - rel.translation.vector).norm() >= TUKEY_C * pos;
+            let bad_axis = hinge.is_some_and(|(ap, ac, sa)| (r * ac - ap).norm() >= TUKEY_C * sa);
+            if bad_point || bad_axis {
+                out.push(f);
+            }
+        }
+        out
+    }
+}
+
 /// Robust weights for residual norms `r`: Huber in the first rounds, Tukey's biweight after.
 /// `median_factor` turns the median norm into σ (1.538 for 3-D, 1.177 for 2-D Gaussians);
 /// `floor` is the smallest σ believed, so noise-free data keeps unit weights.
-fn robust_weights(r: &[f64], round: usize, median_factor: f64, floor: f64) -> Vec<f64> {
-    let mut sorted = r.to_vec();
-    let sigma = (super::noise::median(&mut sorted) / median_factor).max(floor);
-    r.iter()
+fn robust_weights(r: &[f64], round: usize, median_factor: f64, floor: f64) -> (Vec<f64>, f64) {
+    let mut sample = r.to_vec();
+    let sigma = (super::noise::median(&mut sample) / median_factor).max(floor);
+    let w = r
+        .iter()
         .map(|&x| {
             let e = x / sigma;
             if round < 2 {
                 if e <= 3.0 { 1.0 } else { 3.0 / e }
             } else {
-                let c = 7.0;
-                if e >= c { 0.0 } else { (1.0 - (e / c).powi(2)).powi(2) }
+                if e >= TUKEY_C { 0.0 } else { (1.0 - (e / TUKEY_C).powi(2)).powi(2) }
             }
         })
-        .collect()
+        .collect();
+    (w, sigma)
 }
+
+/// Tukey's cut-off, in robust standard deviations of the residual norm.
+const TUKEY_C: f64 = 7.0;
 
 /// The weighted normal system of `u − R_rel·v = t_rel` over the samples.
 struct PointSystem {
@@ -235,10 +265,13 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
             / n as f64;
 
     let mut w = vec![1.0; n];
+    let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
     for round in 0..8 {
         let r = point_residuals(s, &u, &v);
-        w = robust_weights(&r, round, 1.538, 1e-6);
+        let (weights, sigma) = robust_weights(&r, round, 1.538, 1e-6);
+        w = weights;
+        pos_sigma = sigma;
         let sys = point_system(s, &w);
         let var_res = weighted_var(&r, &w, 6.0);
         normal = corrected(&sys, noise_p, noise_c, &u, &v, var_res);
@@ -247,7 +280,7 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
         let step = (nu - u).norm() + (nv - v).norm();
         u = nu;
         v = nv;
-        if step < 1e-9 && round >= 3 {
+        if step < 1e-8 && round >= 3 {
             break;
         }
     }
@@ -272,6 +305,7 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
         kind: JointKind::Spherical,
         residual_rms_m: rms(&r, &w),
         outlier_frames: outliers(s, &w),
+        scales: (pos_sigma, None),
         point_from_motion: range >= STILL_DEG,
         u,
         v,
@@ -326,9 +360,12 @@ pub fn fit_revolute(
 
     // Axis refinement: the smallest eigenvector of Σ w [I, −Rᵀ; −R, I] over (a_c, a_p).
     let mut w_axis = vec![1.0; n];
+    let mut axis_sigma = f64::INFINITY;
     for round in 0..8 {
         let r: Vec<f64> = s.matrices.iter().map(|rm| (rm * a_c - a_p).norm()).collect();
-        w_axis = robust_weights(&r, round, 1.177, 1e-6);
+        let (weights, sigma) = robust_weights(&r, round, 1.177, 1e-6);
+        w_axis = weights;
+        axis_sigma = sigma;
         // With A = [R, −I]: AᵀA = [I, −Rᵀ; −R, I].
         let mut sum_r = Matrix3::zeros();
         let mut wsum = 0.0;
@@ -350,7 +387,7 @@ pub fn fit_revolute(
         let step = (sign * p - a_p).norm();
         a_p = sign * p;
         a_c = sign * c;
-        if step < 1e-10 && round >= 3 {
+        if step < 1e-8 && round >= 3 {
             break;
         }
     }
@@ -380,11 +417,13 @@ pub fn fit_revolute(
     let mut v =
         s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>() / n as f64;
     let mut w = w_axis.clone();
+    let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
     let mut rhs = Vector6::zeros();
     for round in 0..8 {
         let r = point_residuals(s, &u, &v);
-        let w_pos = robust_weights(&r, round, 1.538, 1e-6);
+        let (w_pos, sigma) = robust_weights(&r, round, 1.538, 1e-6);
+        pos_sigma = sigma;
         w = w_pos.iter().zip(&w_axis).map(|(a, b)| a.min(*b)).collect();
         let sys = point_system(s, &w);
         let var_res = weighted_var(&r, &w, 5.0);
@@ -401,7 +440,7 @@ pub fn fit_revolute(
         let step = (nu - u).norm() + (nv - v).norm();
         u = nu;
         v = nv;
-        if step < 1e-9 && round >= 3 {
+        if step < 1e-8 && round >= 3 {
             break;
         }
     }
@@ -460,5 +499,14 @@ pub fn fit_revolute(
             ));
         }
     }
-    JointFit { kind, residual_rms_m: rms(&r, &w), outlier_frames: outliers(s, &w), point_from_motion, u, v, warnings }
+    JointFit {
+        kind,
+        residual_rms_m: rms(&r, &w),
+        outlier_frames: outliers(s, &w),
+        scales: (pos_sigma, Some(axis_sigma)),
+        point_from_motion,
+        u,
+        v,
+        warnings,
+    }
 }

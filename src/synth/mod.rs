@@ -25,8 +25,10 @@ use joint::JointSamples;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
 
+/// At most this many frames, evenly spread, take part in each joint's own fit.
+const JOINT_FIT_FRAMES: usize = 2000;
 /// At most this many frames, evenly spread, take part in the refinement of joint points.
-const REFINE_FRAMES: usize = 400;
+const REFINE_FRAMES: usize = 300;
 /// Rounds of refinement (per-frame fit, then joint points).
 const REFINE_ROUNDS: usize = 5;
 
@@ -113,7 +115,17 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
                 relative.push(p.inverse() * c);
             }
         }
-        let samples = JointSamples::new(frames, relative);
+        let all = JointSamples::new(frames, relative);
+        // The joint's own fit is the start of the whole-skeleton refinement; a few thousand
+        // frames spread over the capture fix it as well as all of them, at a fraction of the cost.
+        let every = all.frames.len().div_ceil(JOINT_FIT_FRAMES).max(1);
+        let subsample = (every > 1).then(|| {
+            JointSamples::new(
+                all.frames.iter().step_by(every).copied().collect(),
+                all.relative.iter().step_by(every).copied().collect(),
+            )
+        });
+        let samples = subsample.as_ref().unwrap_or(&all);
         let need = min_frames(tj.kind);
         if samples.frames.len() < need {
             return Err(Error::unsolvable(
@@ -131,13 +143,17 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         let child_name = &topo.segments[tj.child];
         let fit = match tj.kind {
             JointType::Spherical => {
-                joint::fit_spherical(&tj.name, child_name, &samples, noise[tj.parent], noise[tj.child])
+                joint::fit_spherical(&tj.name, child_name, samples, noise[tj.parent], noise[tj.child])
             }
             JointType::Revolute => {
                 let previous = topo.previous_joint(j).map(|p| fits[p].v).unwrap_or_else(Vector3::zeros);
-                joint::fit_revolute(&tj.name, child_name, &samples, noise[tj.parent], noise[tj.child], &previous)
+                joint::fit_revolute(&tj.name, child_name, samples, noise[tj.parent], noise[tj.child], &previous)
             }
         };
+        let mut fit = fit;
+        if subsample.is_some() {
+            fit.outlier_frames = fit.outliers_in(&all);
+        }
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
     }
@@ -329,6 +345,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
     };
     let mut solver = FrameSolver::new(topo, geom, noise);
     let mut held = first_state(topo, geom, meas);
+    let mut held2 = held.clone();
     let mut st = held.clone();
     let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
     let mut measured = vec![false; ns];
@@ -359,9 +376,13 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
             }
         }
         if solver.initial_state(&frame_meas, &used, &held, &mut st) {
+            if f >= 2 && motion.root[f - 1].is_some() && motion.root[f - 2].is_some() {
+                solver.predict(&mut st, &held, &held2);
+            }
             cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
             solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
             store(f, &st, &used, &mut motion);
+            std::mem::swap(&mut held, &mut held2);
             held.clone_from(&st);
         }
     }

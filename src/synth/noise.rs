@@ -65,8 +65,15 @@ pub fn jumps(poses: &[Option<Isometry3<f64>>]) -> Vec<bool> {
     for f in 1..n.saturating_sub(1) {
         let (Some(a), Some(b), Some(c)) = (poses[f - 1], poses[f], poses[f + 1]) else { continue };
         let mid_t = 0.5 * (a.translation.vector + c.translation.vector);
-        let mid_r = a.rotation.try_slerp(&c.rotation, 0.5, 1e-9).unwrap_or(a.rotation);
-        dev[f] = Some(((b.translation.vector - mid_t).norm(), b.rotation.angle_to(&mid_r)));
+        // The normalised sum is the half-way rotation (nlerp at ½ is slerp at ½).
+        let (qa, mut qc) = (*a.rotation.quaternion(), *c.rotation.quaternion());
+        if qa.dot(&qc) < 0.0 {
+            qc = -qc;
+        }
+        let mid_r = nalgebra::UnitQuaternion::new_normalize(qa + qc);
+        // Twice the vector part's length is the angle, to well within this test's needs.
+        let turn = 2.0 * (b.rotation * mid_r.inverse()).imag().norm();
+        dev[f] = Some(((b.translation.vector - mid_t).norm(), turn));
     }
     let mut ts: Vec<f64> = dev.iter().flatten().map(|d| d.0).collect();
     let mut rs: Vec<f64> = dev.iter().flatten().map(|d| d.1).collect();

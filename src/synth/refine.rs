@@ -21,6 +21,45 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 /// minimum; stretching each move speeds it up (stable for any factor below 2).
 const OVER_RELAX: f64 = 1.8;
 
+/// Fits every solved frame of `motion` again, from its own solution, for the new geometry.
+fn refit(
+    topo: &Topology,
+    geom: &[JointGeometry],
+    noise: &[super::noise::Noise],
+    meas: &[Vec<Option<Isometry3<f64>>>],
+    motion: &mut super::frames::Motion,
+) {
+    let ns = topo.segments.len();
+    let nj = topo.joints.len();
+    let mut solver = super::frames::FrameSolver::new(topo, geom, noise);
+    let mut frame_meas = vec![None; ns];
+    let mut used = vec![false; ns];
+    let mut st = super::frames::FrameState {
+        root: Isometry3::identity(),
+        rotations: vec![nalgebra::UnitQuaternion::identity(); nj],
+        angles: vec![0.0; nj],
+    };
+    for k in 0..motion.root.len() {
+        let Some(root) = motion.root[k] else { continue };
+        st.root = root;
+        for j in 0..nj {
+            st.rotations[j] = motion.rotations[j][k];
+            st.angles[j] = motion.angles[j][k];
+        }
+        for s in 0..ns {
+            frame_meas[s] = meas[s][k];
+            used[s] = motion.used[s][k];
+        }
+        solver.hold(&st);
+        solver.fit(&mut st, &frame_meas, &used);
+        motion.root[k] = Some(st.root);
+        for j in 0..nj {
+            motion.rotations[j][k] = st.rotations[j];
+            motion.angles[j][k] = st.angles[j];
+        }
+    }
+}
+
 /// Refines the points of `geom` on at most `max_frames` evenly spread frames, `rounds` times.
 pub(crate) fn refine_points(
     topo: &Topology,
@@ -47,10 +86,18 @@ pub(crate) fn refine_points(
     let subtree: Vec<Vec<usize>> =
         (0..nj).map(|j| (0..ns).filter(|&s| topo.path_to(s).contains(&j)).collect()).collect();
     let w2: Vec<f64> = noise.iter().map(|n| n.translation_m.powi(-2)).collect();
+    let sub_input = FrameInput { meas: &sub_refs, noise, flagged: &sub_flags, jumps: &sub_jumps, frame_step: stride };
+    let mut motion: Option<super::frames::Motion> = None;
     for _ in 0..rounds {
-        let sub_input =
-            FrameInput { meas: &sub_refs, noise, flagged: &sub_flags, jumps: &sub_jumps, frame_step: stride };
-        let motion = super::solve_frames(topo, geom, &sub_input);
+        // The first round solves the frames from scratch (glitches, gaps and all); later ones
+        // start each frame from its last solution with the same segments, a step or two away.
+        let motion = match motion.take() {
+            None => motion.insert(super::solve_frames(topo, geom, &sub_input)),
+            Some(mut m) => {
+                refit(topo, geom, noise, &sub, &mut m);
+                motion.insert(m)
+            }
+        };
         // Model poses of every segment in every picked frame.
         let mut poses: Vec<Vec<Isometry3<f64>>> = Vec::with_capacity(picked.len());
         let mut solved = Vec::with_capacity(picked.len());
