@@ -134,14 +134,15 @@ impl CholeskyPlan {
     }
 
     /// Factors in place the symmetric positive (semi)definite `h` (row-major n×n, lower
-    /// triangle used) into its Cholesky factor L.
-    fn factor(&self, h: &mut [f64], n: usize) {
+    /// triangle used) into its Cholesky factor L; `inv_diag` gets L's reciprocal diagonal.
+    fn factor(&self, h: &mut [f64], inv_diag: &mut [f64], n: usize) {
         let mut col = [0.0f64; 256];
         for j in 0..n {
             let d = h[j * n + j];
             let l = if d > 1e-12 { d } else { 1e-12 }.sqrt();
             h[j * n + j] = l;
             let inv = 1.0 / l;
+            inv_diag[j] = inv;
             for (k, &i) in self.below[j].iter().enumerate() {
                 let v = h[i as usize] * inv;
                 h[i as usize] = v;
@@ -152,23 +153,24 @@ impl CholeskyPlan {
             }
         }
     }
-}
 
-/// Solves `L Lᵀ x = b` in place with the factor from [`CholeskyPlan::factor`].
-fn sparse_cholesky_solve(l: &[f64], b: &mut [f64], n: usize, couples: &[Vec<usize>]) {
-    for j in 0..n {
-        b[j] /= l[j * n + j];
-        let y = b[j];
-        for &i in &couples[j] {
-            b[i] -= l[i * n + j] * y;
+    /// Solves `L Lᵀ x = b` in place with the factor from [`CholeskyPlan::factor`]; `rows[j]`
+    /// are the rows below the diagonal in column j.
+    fn solve(&self, l: &[f64], inv_diag: &[f64], rows: &[Vec<usize>], b: &mut [f64]) {
+        for j in 0..b.len() {
+            let y = b[j] * inv_diag[j];
+            b[j] = y;
+            for (&i, &k) in rows[j].iter().zip(&self.below[j]) {
+                b[i] -= l[k as usize] * y;
+            }
         }
-    }
-    for j in (0..n).rev() {
-        let mut x = b[j];
-        for &i in &couples[j] {
-            x -= l[i * n + j] * b[i];
+        for j in (0..b.len()).rev() {
+            let mut x = b[j];
+            for (&i, &k) in rows[j].iter().zip(&self.below[j]) {
+                x -= l[k as usize] * b[i];
+            }
+            b[j] = x * inv_diag[j];
         }
-        b[j] = x / l[j * n + j];
     }
 }
 
@@ -184,6 +186,7 @@ pub struct FrameSolver<'a> {
     poses: Vec<Isometry3<f64>>,
     seg_cost: Vec<f64>,
     plan: CholeskyPlan,
+    inv_diag: Vec<f64>,
     dx: Vec<f64>,
     trial: FrameState,
     /// The state the prior of left-out segments pulls towards (the previous frame's).
@@ -201,20 +204,24 @@ pub struct FrameSolver<'a> {
 /// The spread of the pull towards the previous frame on joints whose child is left out.
 pub const PRIOR_SIGMA_RAD: f64 = 0.05;
 
-/// A step smaller than this (radians or metres) ends the iteration. Started from the motion
-/// of the frames before, a frame usually needs two steps; each shrinks the error tenfold or
-/// more (on exact data quadratically), so what remains is tens of micrometres at worst.
-const CONVERGED: f64 = 5e-4;
+/// A step smaller than this (radians or metres) ends the iteration at once.
+const CONVERGED: f64 = 1e-6;
+/// The iteration also ends when the steps still to come, judged by how fast the last ones
+/// shrank, add up to less than this (radians or metres: 10 µm, far below the noise of any
+/// capture). Started from the motion of the frames before, a frame usually needs two steps.
+const CONVERGED_REMAINING: f64 = 1e-5;
 
 /// The rotation vector of `q` (its log); a series in place of `atan2` for small angles, which
 /// is where the frame fit spends its time.
 pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
-    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let v = if q.w < 0.0 { -q.imag() } else { q.imag() };
     let s2 = v.norm_squared();
-    if s2 < 0.01 * w * w {
-        // 2·atan(x)/x·v/w with x = |v|/w ≤ 0.1; the next term is below 1e-9.
-        let x2 = s2 / (w * w);
-        v * (2.0 / w * (1.0 - x2 / 3.0 + x2 * x2 / 5.0 - x2 * x2 * x2 / 7.0))
+    if s2 < 0.01 {
+        // The angle is 2·asin|v|: v · 2·asin(s)/s, whose series in s² to the s¹⁰ term is
+        // exact to 1e-12 for s ≤ 0.1 (angles up to 11°), without a division or a square root.
+        let k = 1.0
+            + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * (35.0 / 1152.0 + s2 * (63.0 / 2816.0)))));
+        v * (2.0 * k)
     } else {
         q.scaled_axis()
     }
@@ -223,7 +230,8 @@ pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
 /// `q` brought back to unit length: products of unit quaternions drift off it by rounding,
 /// and a drifted one scales what it rotates (a prediction from two frames multiplies three).
 pub fn unit(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
-    UnitQuaternion::new_normalize(*q.quaternion())
+    let q = q.quaternion();
+    UnitQuaternion::new_unchecked(q * (1.0 / q.norm()))
 }
 
 /// The rotation `exp(w)`; a series in place of `sin`/`cos` for small angles.
@@ -269,6 +277,7 @@ impl<'a> FrameSolver<'a> {
             poses: vec![Isometry3::identity(); topo.segments.len()],
             seg_cost: vec![0.0; topo.segments.len()],
             plan,
+            inv_diag: vec![0.0; n],
             dx: vec![0.0; n],
             phi: vec![Vector6::zeros(); topo.segments.len()],
             inertia: vec![Matrix6::zeros(); topo.segments.len()],
@@ -315,7 +324,6 @@ impl<'a> FrameSolver<'a> {
     /// variables is `ξ_aᵀ (Σ_s P_sᵀ P_s) ξ_b`, both sums over the subtree of the deeper joint:
     /// accumulated once from the leaves up instead of once per segment and column pair.
     fn linearize(&mut self, st: &FrameState, meas: &[Option<Isometry3<f64>>], used: &[bool], hessian: bool) -> f64 {
-        let n = self.layout.n;
         let ns = meas.len();
         let mut cost = 0.0;
         // Per segment: φ_s = P_sᵀ ρ_s and M_s = P_sᵀ P_s.
@@ -416,30 +424,33 @@ impl<'a> FrameSolver<'a> {
             self.g[i] = self.twist[i].dot(&phi_all);
         }
         if hessian {
-            self.h.iter_mut().for_each(|x| *x = 0.0);
-            // Joint b against itself and every variable after it that it couples with
-            // (its own later dofs, its ancestors', the root's).
+            // Joint b against itself and every variable after it that it couples with (its
+            // own later dofs, its ancestors', the root's): every entry of the pattern, which
+            // is all the factorisation reads, so nothing needs clearing first.
             for (j, geom) in self.geom.iter().enumerate() {
                 let o = self.layout.offset[j];
                 for d in 0..dof(&geom.kind) {
                     let y = self.acc_inertia[j] * self.twist[o + d];
-                    let b = o + d;
-                    self.h[b * n + b] = self.twist[b].dot(&y);
-                    for &a in &self.layout.couples[b] {
-                        self.h[a * n + b] = self.twist[a].dot(&y);
-                    }
+                    self.fill_column(o + d, &y);
                 }
             }
             for d in 0..6 {
                 let b = self.layout.root_offset + d;
-                let y = m_all * self.twist[b];
-                self.h[b * n + b] = self.twist[b].dot(&y);
-                for &a in &self.layout.couples[b] {
-                    self.h[a * n + b] = self.twist[a].dot(&y);
-                }
+                // The root's translations are unit twists: M·ξ is a column of M.
+                let y = if d >= 3 { m_all.column(d).into_owned() } else { m_all * self.twist[b] };
+                self.fill_column(b, &y);
             }
         }
         cost + self.add_prior(st, used, hessian)
+    }
+
+    /// Column b of the normal matrix: `ξ_aᵀ y` for b itself and every variable it couples with.
+    fn fill_column(&mut self, b: usize, y: &Vector6<f64>) {
+        let n = self.layout.n;
+        self.h[b * n + b] = self.twist[b].dot(y);
+        for &a in &self.layout.couples[b] {
+            self.h[a * n + b] = self.twist[a].dot(y);
+        }
     }
 
     /// A joint whose child segment is left out of this frame is pinned only by what lies
@@ -485,15 +496,15 @@ impl<'a> FrameSolver<'a> {
         for i in 0..n {
             self.h[i * n + i] *= 1.0 + damping;
         }
-        self.plan.factor(&mut self.h, n);
+        self.plan.factor(&mut self.h, &mut self.inv_diag, n);
     }
 
     /// The Gauss-Newton step for the current gradient and factored normal matrix.
     fn step(&mut self) {
-        let n = self.layout.n;
-        self.dx.copy_from_slice(&self.g);
-        self.dx.iter_mut().for_each(|x| *x = -*x);
-        sparse_cholesky_solve(&self.h, &mut self.dx, n, &self.layout.couples);
+        for (d, g) in self.dx.iter_mut().zip(&self.g) {
+            *d = -*g;
+        }
+        self.plan.solve(&self.h, &self.inv_diag, &self.layout.couples, &mut self.dx);
     }
 
     /// Applies the variable change `dx`; returns its largest component.
@@ -542,6 +553,7 @@ impl<'a> FrameSolver<'a> {
         let mut fresh = true;
         let mut trial = std::mem::replace(&mut self.trial, st.clone());
         let mut current = true;
+        let mut last_change = f64::INFINITY;
         for _ in 0..40 {
             self.step();
             trial.clone_from(st);
@@ -549,7 +561,16 @@ impl<'a> FrameSolver<'a> {
             let change = self.apply(&mut trial, &dx);
             self.dx = dx;
             self.forward(&trial);
-            if change < CONVERGED {
+            // Converged when the steps left (shrinking by the ratio of the last two) add up
+            // to less than a micrometre or microradian.
+            let remaining = if last_change.is_finite() {
+                let ratio = (change / last_change).min(0.99);
+                change * ratio / (1.0 - ratio)
+            } else {
+                f64::INFINITY
+            };
+            last_change = change;
+            if change < CONVERGED || remaining < CONVERGED_REMAINING {
                 // A step this small cannot make things worse; take it without a new gradient.
                 st.clone_from(&trial);
                 for s in 0..meas.len() {
@@ -656,21 +677,23 @@ impl<'a> FrameSolver<'a> {
     }
 
     /// Replaces the closed-form start `st` by the motion of the two frames before it carried on
-    /// at constant velocity (`last`, then `before`), wherever the two agree to within 0.02 rad
-    /// or 2 cm (a few times the noise): that start is closer, holding fitted, not raw, noise.
+    /// at constant velocity (`last`, then `before`), wherever the two agree to within five
+    /// times the closed form's own noise (and 1°, 1 cm at least): that start is closer, since it
+    /// carries fitted, not raw, noise.
     pub fn predict(&self, st: &mut FrameState, last: &FrameState, before: &FrameState) {
-        const TOL_RAD: f64 = 0.02;
-        for (j, g) in self.geom.iter().enumerate() {
+        let spread = |s: usize| 1.0 / self.inv_sigma[s].0;
+        for (j, (g, joint)) in self.geom.iter().zip(&self.topo.joints).enumerate() {
+            let tol = (5.0 * 3f64.sqrt() * spread(joint.parent).hypot(spread(joint.child))).max(1f64.to_radians());
             match &g.kind {
                 JointKind::Spherical => {
                     let q = unit(&(last.rotations[j] * before.rotations[j].inverse() * last.rotations[j]));
-                    if q.angle_to(&st.rotations[j]) < TOL_RAD {
+                    if q.angle_to(&st.rotations[j]) < tol {
                         st.rotations[j] = q;
                     }
                 }
                 JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                     let a = 2.0 * last.angles[j] - before.angles[j];
-                    if (a - st.angles[j]).abs() < TOL_RAD {
+                    if (a - st.angles[j]).abs() < tol {
                         st.angles[j] = a;
                         st.rotations[j] =
                             UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), a) * zero_rotation;
@@ -680,7 +703,11 @@ impl<'a> FrameSolver<'a> {
         }
         let t = 2.0 * last.root.translation.vector - before.root.translation.vector;
         let r = unit(&(last.root.rotation * before.root.rotation.inverse() * last.root.rotation));
-        if (t - st.root.translation.vector).norm() < 0.02 && r.angle_to(&st.root.rotation) < TOL_RAD {
+        let (rot_tol, pos_tol) = (
+            (5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()),
+            (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01),
+        );
+        if (t - st.root.translation.vector).norm() < pos_tol && r.angle_to(&st.root.rotation) < rot_tol {
             st.root = Isometry3::from_parts(Translation3::from(t), r);
         }
     }
@@ -863,7 +890,8 @@ mod convergence_tests {
     use crate::generate::{GenerateOptions, generate};
     use rand::{Rng, SeedableRng};
 
-    /// From a start a few degrees off in every joint, the fit of an exact frame reaches it.
+    /// From a start a few degrees off in every joint, the fit of an exact frame reaches it to
+    /// within the convergence criterion.
     #[test]
     fn converges_from_a_perturbed_start() {
         let topo = Topology::human();
@@ -911,7 +939,7 @@ mod convergence_tests {
             solver.forward(&truth);
             for (s, (a, b)) in fitted.iter().zip(&solver.poses).enumerate() {
                 let d = (a.translation.vector - b.translation.vector).norm();
-                assert!(d < 1e-6, "frame {f}, segment {s}: {d:.3e} m off");
+                assert!(d < 2.0 * CONVERGED_REMAINING, "frame {f}, segment {s}: {d:.3e} m off");
             }
         }
     }

@@ -26,7 +26,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
 
 /// At most this many frames, evenly spread, take part in each joint's own fit.
-const JOINT_FIT_FRAMES: usize = 2000;
+const JOINT_FIT_FRAMES: usize = 1000;
 /// At most this many frames, evenly spread, take part in the refinement of joint points.
 const REFINE_FRAMES: usize = 300;
 /// Rounds of refinement (per-frame fit, then joint points).
