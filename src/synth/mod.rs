@@ -30,7 +30,7 @@ const JOINT_FIT_FRAMES: usize = 1000;
 /// At most this many frames, evenly spread, take part in the refinement of joint points.
 const REFINE_FRAMES: usize = 300;
 /// Rounds of refinement (per-frame fit, then joint points).
-const REFINE_ROUNDS: usize = 5;
+const REFINE_ROUNDS: usize = 4;
 
 /// How tightly a joint into a left-out segment follows its motion interpolated from the
 /// frames on either side (radians, for a single left-out frame).

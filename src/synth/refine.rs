@@ -19,7 +19,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 /// The held angles absorb part of each move, so the plain alternation creeps towards the
 /// minimum; stretching each move speeds it up (stable for any factor below 2).
-const OVER_RELAX: f64 = 1.8;
+const OVER_RELAX: f64 = 1.9;
 
 /// Fits every solved frame of `motion` again, from its own solution, for the new geometry.
 fn refit(
