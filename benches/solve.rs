@@ -23,5 +23,25 @@ fn bench_solve(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_solve);
+/// Reading and solving the CMU capture of ../shared/data (278 frames at 120 fps); the issue's
+/// target is under 0.2 s.
+fn bench_cmu(c: &mut Criterion) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/bvh/cmu_deepmotion_example.bvh");
+    if !path.is_file() {
+        eprintln!("skipping the CMU bench: {} is not there", path.display());
+        return;
+    }
+    let topo = Topology::human_pelvis();
+    c.bench_function("cmu_bvh_read_and_solve", |b| {
+        b.iter(|| {
+            let file = kinsynth::input::bvh::read(&path).expect("readable");
+            let cap =
+                kinsynth::input::bvh::to_capture(&path, &file, &topo.segments, &Default::default()).expect("maps");
+            solve(&cap.capture, &topo, &SolveOptions { frames_at_joints: true, ..Default::default() })
+                .expect("solvable")
+        })
+    });
+}
+
+criterion_group!(benches, bench_solve, bench_cmu);
 criterion_main!(benches);

@@ -22,6 +22,8 @@ pub enum Command {
     Generate(GenerateArgs),
     /// Compare a skeleton report with a truth file from `generate`.
     Evaluate(EvaluateArgs),
+    /// Turn a BVH capture into a pose file.
+    Convert(ConvertArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -32,9 +34,16 @@ pub enum BvhUnits {
 
 #[derive(Debug, Args)]
 pub struct SolveArgs {
-    /// The capture: a pose file (.json).
+    /// The capture: a pose file (.json) or a BVH (.bvh).
     pub input: PathBuf,
-    /// The joint tree: human, human-pelvis or a topology file [default: human].
+    /// A JSON object {"segment": "BVH joint"} for joints the built-in names do not cover.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// C3D only: the marker set (art-human or a marker-set file).
+    #[arg(long)]
+    pub markers: Option<String>,
+    /// The joint tree: human, human-pelvis or a topology file [default: human for a pose
+    /// file, human-pelvis for a BVH or C3D capture].
     #[arg(long)]
     pub topology: Option<String>,
     /// Folder for skeleton.json, animation.glb and animation.bvh (created if missing).
@@ -98,6 +107,21 @@ pub struct GenerateArgs {
     /// The joint tree: human, human-pelvis or a topology file.
     #[arg(long, default_value = "human")]
     pub topology: String,
+}
+
+#[derive(Debug, Args)]
+pub struct ConvertArgs {
+    /// The capture: a BVH (.bvh).
+    pub input: PathBuf,
+    /// Write the pose file here.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A JSON object {"segment": "BVH joint"} for joints the built-in names do not cover.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// C3D only: the marker set (art-human or a marker-set file).
+    #[arg(long)]
+    pub markers: Option<String>,
 }
 
 #[derive(Debug, Args)]

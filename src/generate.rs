@@ -352,6 +352,7 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         root_poses,
         segment_fit: vec![SegmentFit::default(); ns],
         warnings: Vec::new(),
+        notes: Vec::new(),
     };
     Generated { capture, truth }
 }

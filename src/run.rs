@@ -1,11 +1,13 @@
 //! What each subcommand does, between the parsed command line and the library.
 
-use crate::cli::{BvhUnits, Cli, Command, EvaluateArgs, GenerateArgs, SolveArgs};
+use crate::cli::{BvhUnits, Cli, Command, ConvertArgs, EvaluateArgs, GenerateArgs, SolveArgs};
+use crate::error::Location;
 use crate::error::{Error, Result};
 use crate::export::gltf::{self, GltfOptions};
 use crate::export::rig::Rig;
 use crate::export::{Staged, bvh, report};
 use crate::generate::{GenerateOptions, generate};
+use crate::input::InputKind;
 use crate::synth::{SolveOptions, solve};
 use crate::topology::Topology;
 use std::io::IsTerminal;
@@ -18,6 +20,7 @@ pub fn run(cli: Cli) -> Result<String> {
         Command::Solve(a) => run_solve(a, quiet),
         Command::Generate(a) => run_generate(a, quiet),
         Command::Evaluate(a) => run_evaluate(a),
+        Command::Convert(a) => run_convert(a, quiet),
     }
 }
 
@@ -38,11 +41,18 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         bvh = Some(dir.join("animation.bvh"));
         default_dir = Some(dir);
     }
-    let topology = Topology::from_arg(a.topology.as_deref().unwrap_or("human"))?;
+    let kind = InputKind::of(&a.input);
+    let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
+    let map = match &a.map {
+        Some(m) => crate::input::read_map(m)?,
+        None => Default::default(),
+    };
     progress(quiet, &format!("reading {}", a.input.display()));
-    let capture = crate::input::read_capture(&a.input)?;
+    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map)?;
     progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
-    let skeleton = solve(&capture, &topology, &SolveOptions { reference_frame: a.reference_frame })?;
+    let opts = SolveOptions { reference_frame: a.reference_frame, frames_at_joints: kind == InputKind::Bvh };
+    let mut skeleton = solve(&capture, &topology, &opts)?;
+    skeleton.notes = notes;
     if let Some(dir) = &default_dir {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     }
@@ -120,6 +130,46 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
         let r = report::build(&g.truth);
         staged.write(t, |w| report::write(&r, w))?;
     }
+    staged.commit()?;
+    Ok(String::new())
+}
+
+fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
+    let map = match &a.map {
+        Some(m) => crate::input::read_map(m)?,
+        None => Default::default(),
+    };
+    let capture = match InputKind::of(&a.input) {
+        InputKind::Bvh => {
+            let file = crate::input::bvh::read(&a.input)?;
+            // The human-pelvis segments, and whatever else the map names.
+            let mut segments = Topology::human_pelvis().segments;
+            if !map.is_empty() {
+                let have = crate::input::bvh::map_segments(&file, &segments, &Default::default(), &a.input);
+                if have.is_err() {
+                    segments.retain(|s| map.contains_key(s));
+                }
+                let extra: Vec<String> = map.keys().filter(|k| !segments.contains(k)).cloned().collect();
+                segments.extend(extra);
+            }
+            let c = crate::input::bvh::to_capture(&a.input, &file, &segments, &map)?;
+            if !quiet {
+                for n in &c.notes {
+                    eprintln!("note: {n}");
+                }
+            }
+            c.capture
+        }
+        _ => {
+            return Err(Error::input(
+                &a.input,
+                Location::default(),
+                "convert reads BVH captures (.bvh); C3D is not available yet",
+            ));
+        }
+    };
+    let mut staged = Staged::new();
+    staged.write(&a.out, |w| crate::input::pose_json::write_json(&capture, w))?;
     staged.commit()?;
     Ok(String::new())
 }

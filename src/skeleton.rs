@@ -98,6 +98,8 @@ pub struct Skeleton {
     /// Per segment (topology order), the overall fit.
     pub segment_fit: Vec<SegmentFit>,
     pub warnings: Vec<String>,
+    /// What reading the input established (a BVH's units and joint mapping, say).
+    pub notes: Vec<String>,
 }
 
 impl Skeleton {

@@ -185,7 +185,7 @@ fn a_revolute_joint_that_turns_about_other_axes_sits_at_its_centre() {
 fn the_reference_frame_is_the_zero_of_every_angle() {
     let topo = Topology::human();
     let g = capture(&topo, noisy(8));
-    let sk = solve(&g.capture, &topo, &SolveOptions { reference_frame: 120 }).unwrap();
+    let sk = solve(&g.capture, &topo, &SolveOptions { reference_frame: 120, ..Default::default() }).unwrap();
     for (j, joint) in sk.joints.iter().enumerate() {
         match joint.kind {
             kinsynth::JointKind::Revolute { .. } => assert_eq!(sk.angle_from_reference(j, 120), 0.0),

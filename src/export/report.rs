@@ -23,6 +23,9 @@ pub struct Report {
     pub chains: Vec<ReportChain>,
     pub fit: ReportFit,
     pub warnings: Vec<String>,
+    /// What reading the input established (a BVH's units and joint mapping, say).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -290,6 +293,7 @@ pub fn build(sk: &Skeleton) -> Report {
         chains,
         fit,
         warnings: sk.warnings.clone(),
+        notes: sk.notes.clone(),
     }
 }
 

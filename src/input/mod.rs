@@ -1,11 +1,70 @@
-//! Readers that turn an input file into a [`Capture`](crate::Capture).
+//! Readers that turn an input file into a [`Capture`](crate::Capture): kinsynth pose files
+//! and BVH captures.
 
+pub mod bvh;
 pub mod pose_json;
 
-use crate::{Capture, Result};
+use crate::error::{Error, Location, Result};
+use crate::{Capture, Topology};
+use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Reads any supported capture file, chosen by its extension.
+/// The kind of capture file, from its extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    PoseFile,
+    Bvh,
+    C3d,
+}
+
+impl InputKind {
+    pub fn of(path: &Path) -> InputKind {
+        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("bvh") => InputKind::Bvh,
+            Some("c3d") => InputKind::C3d,
+            _ => InputKind::PoseFile,
+        }
+    }
+
+    /// SPEC: `human` for a pose file, `human-pelvis` for a BVH or C3D capture.
+    pub fn default_topology(self) -> &'static str {
+        match self {
+            InputKind::PoseFile => "human",
+            _ => "human-pelvis",
+        }
+    }
+}
+
+/// Reads a `{"segment": "name in the capture"}` map file.
+pub fn read_map(path: &Path) -> Result<BTreeMap<String, String>> {
+    let bytes = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
+    serde_json::from_slice(&bytes).map_err(|e| {
+        Error::input(
+            path,
+            Location::default().with_line(e.line()),
+            format!("not a map of segment names to capture names: {e}"),
+        )
+    })
+}
+
+/// Reads any supported capture for `topology`: what a BVH capture's joints were mapped onto
+/// and what its units were taken as come back as notes.
+pub fn read_for(path: &Path, topology: &Topology, map: &BTreeMap<String, String>) -> Result<(Capture, Vec<String>)> {
+    match InputKind::of(path) {
+        InputKind::PoseFile => Ok((pose_json::read(path)?, Vec::new())),
+        InputKind::Bvh => {
+            let file = bvh::read(path)?;
+            let c = bvh::to_capture(path, &file, &topology.segments, map)?;
+            Ok((c.capture, c.notes))
+        }
+        InputKind::C3d => {
+            Err(Error::input(path, Location::default(), "C3D input is not available in this kinsynth yet"))
+        }
+    }
+}
+
+/// Reads any supported capture file, chosen by its extension, for its default topology.
 pub fn read_capture(path: &Path) -> Result<Capture> {
-    pose_json::read(path)
+    let topo = Topology::from_arg(InputKind::of(path).default_topology())?;
+    read_for(path, &topo, &BTreeMap::new()).map(|(c, _)| c)
 }

@@ -51,6 +51,8 @@ pub struct JointFit {
     /// The robust scales of the final fit: of the point residual (metres) and, for a revolute
     /// joint, of the axis residual (radians).
     pub scales: (f64, Option<f64>),
+    /// The joint was placed, not fitted (too few frames): refinement leaves it alone.
+    pub fixed: bool,
     /// Revolute: the motion itself fixed the point along the axis (it turns about other axes).
     /// Spherical: always true, unless the joint never moved.
     pub point_from_motion: bool,
@@ -75,17 +77,42 @@ impl JointFit {
             }
             _ => None,
         };
+        // Each sample's residuals in units of the cut-off (≥ 1 is rejected).
+        let badness: Vec<f64> = s
+            .relative
+            .iter()
+            .zip(&s.matrices)
+            .map(|(rel, r)| {
+                let point = (self.u - r * self.v - rel.translation.vector).norm() / (TUKEY_C * pos);
+                let axis = hinge.map_or(0.0, |(ap, ac, sa)| (r * ac - ap).norm() / (TUKEY_C * sa));
+                point.max(axis)
+            })
+            .collect();
+        // A glitch is sudden: a capture the model cannot follow (a twisting "hinge", a spine of
+        // several joints) disagrees smoothly, and is not an outlier.
         let mut out = Vec::new();
-        for ((&f, rel), r) in s.frames.iter().zip(&s.relative).zip(&s.matrices) {
-            let bad_point = (self.u - r * self.v - rel.translation.vector).norm() >= TUKEY_C * pos;
-            let bad_axis = hinge.is_some_and(|(ap, ac, sa)| (r * ac - ap).norm() >= TUKEY_C * sa);
-            if bad_point || bad_axis {
+        for (k, &b) in badness.iter().enumerate() {
+            if b < 1.0 {
+                continue;
+            }
+            let f = s.frames[k];
+            let neighbour = |d: isize| -> f64 {
+                let i = k as isize + d;
+                if i < 0 || i as usize >= s.frames.len() || s.frames[i as usize].abs_diff(f) != 1 {
+                    return 0.0;
+                }
+                badness[i as usize]
+            };
+            if b > SUDDEN * neighbour(-1).max(neighbour(1)) {
                 out.push(f);
             }
         }
         out
     }
 }
+
+/// How many times its neighbours' a rejected sample's residual must be to count as a glitch.
+pub const SUDDEN: f64 = 3.0;
 
 /// Robust weights for residual norms `r`: Huber in the first rounds, Tukey's biweight after.
 /// `median_factor` turns the median norm into σ (1.538 for 3-D, 1.177 for 2-D Gaussians);
@@ -306,10 +333,39 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
         residual_rms_m: rms(&r, &w),
         outlier_frames: outliers(s, &w),
         scales: (pos_sigma, None),
+        fixed: false,
         point_from_motion: range >= STILL_DEG,
         u,
         v,
         warnings,
+    }
+}
+
+/// A joint placed at its child segment's origin, for captures whose segment frames sit at
+/// their joints but whose motion is too short to fit it.
+pub fn at_child_origin(name: &str, child_name: &str, s: &JointSamples, kind: crate::topology::JointType) -> JointFit {
+    let w = vec![1.0; s.relative.len()];
+    let (u, v) = still_joint(s, &w);
+    let q = s.relative[0].rotation;
+    let kind = match kind {
+        crate::topology::JointType::Spherical => JointKind::Spherical,
+        crate::topology::JointType::Revolute => {
+            JointKind::Revolute { axis_in_parent: q * Vector3::x(), axis_in_child: Vector3::x(), zero_rotation: q }
+        }
+    };
+    JointFit {
+        kind,
+        u,
+        v,
+        residual_rms_m: 0.0,
+        outlier_frames: Vec::new(),
+        scales: (f64::INFINITY, None),
+        fixed: true,
+        point_from_motion: false,
+        warnings: vec![format!(
+            "{name}: only {} frames, too few to fit the joint; it is placed at the origin of segment {child_name}",
+            s.frames.len()
+        )],
     }
 }
 
@@ -335,7 +391,8 @@ pub fn frame_with_x(x: &Vector3<f64>, y_hint: &Vector3<f64>) -> UnitQuaternion<f
 
 /// Solves a revolute joint: axis in both frames and the point by SPEC's convention, the point
 /// on the axis nearest `previous_point` (the previous joint's point, in the parent's frame),
-/// unless the motion also turns about other axes and so determines a centre.
+/// unless the motion also turns about other axes and so determines a centre. With
+/// `frames_at_joints` the point is the one nearest the child segment's origin instead.
 pub fn fit_revolute(
     name: &str,
     child_name: &str,
@@ -343,6 +400,7 @@ pub fn fit_revolute(
     noise_p: Noise,
     noise_c: Noise,
     previous_point: &Vector3<f64>,
+    frames_at_joints: bool,
 ) -> JointFit {
     let n = s.relative.len();
     let mut warnings = Vec::new();
@@ -452,16 +510,30 @@ pub fn fit_revolute(
     let off_rms = (inlier_off.iter().map(|o| o * o).sum::<f64>() / inlier_off.len().max(1) as f64).sqrt();
     let noise_off = (2.0 * (noise_p.rotation_rad.powi(2) + noise_c.rotation_rad.powi(2))).sqrt();
     let excess_off = (off_rms.powi(2) - noise_off.powi(2)).max(0.0).sqrt();
-    let curvature = nvec.dot(&(normal * nvec)) / 2.0;
-    let along_sigma = if curvature > 0.0 { (var_res / curvature).sqrt() } else { f64::INFINITY };
-    let determines_centre = excess_off > 1f64.to_radians() && along_sigma < 0.002;
+    // The centre the unconstrained (ball-joint) system gives, and how well it is pinned along
+    // the axis by that system's own residuals: a hinge leaves it free; a joint that also
+    // turns about other axes, noise-free or not, fixes it.
+    let centre = normal.lu().solve(&rhs);
+    let along_sigma = centre.map_or(f64::INFINITY, |x| {
+        let (cu, cv) = split(&x);
+        let r_full = point_residuals(s, &cu, &cv);
+        let var_full = weighted_var(&r_full, &w, 6.0);
+        // Along a pure hinge's axis the system is singular to rounding: no curvature at all.
+        let curvature = nvec.dot(&(normal * nvec)) / 2.0;
+        if curvature > 1e-6 * normal.trace() / 6.0 { (var_full / curvature).sqrt() } else { f64::INFINITY }
+    });
+    let _ = var_res;
+    let turns_off_axis = excess_off > 1f64.to_radians() || off_rms > 3f64.to_radians();
+    let determines_centre = (turns_off_axis && along_sigma < 0.002) || along_sigma < 0.0005;
     if determines_centre {
         // SPEC: the axis passes through the centre the motion determines, and that is the point.
-        if let Some(x) = normal.lu().solve(&rhs) {
+        if let Some(x) = centre {
             (u, v) = split(&x);
         }
     } else {
-        let s_along = a_p.dot(&(previous_point - u));
+        // SPEC: the point on the axis nearest the previous joint's. Where the segment frames
+        // sit at their joints (a BVH), the child's origin is on the axis and is the joint.
+        let s_along = if frames_at_joints { -a_c.dot(&v) } else { a_p.dot(&(previous_point - u)) };
         u += s_along * a_p;
         v += s_along * a_c;
     }
@@ -504,6 +576,7 @@ pub fn fit_revolute(
         residual_rms_m: rms(&r, &w),
         outlier_frames: outliers(s, &w),
         scales: (pos_sigma, Some(axis_sigma)),
+        fixed: false,
         point_from_motion,
         u,
         v,

@@ -41,6 +41,10 @@ const BRIDGE_SIGMA_RAD: f64 = 0.01;
 pub struct SolveOptions {
     /// The frame whose pose is the rest pose and the zero of all angles.
     pub reference_frame: usize,
+    /// The segment frames sit at their joints (a BVH's joint frames): a joint whose motion is
+    /// too short to determine it is put at its child's origin, with a warning, rather than
+    /// being an error.
+    pub frames_at_joints: bool,
 }
 
 /// Samples a joint needs at the least: a spherical centre is fixed by two displacements with
@@ -127,6 +131,12 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         });
         let samples = subsample.as_ref().unwrap_or(&all);
         let need = min_frames(tj.kind);
+        if samples.frames.len() < need && opts.frames_at_joints && !samples.frames.is_empty() {
+            let fit = joint::at_child_origin(&tj.name, &topo.segments[tj.child], samples, tj.kind);
+            warnings.extend(fit.warnings.iter().cloned());
+            fits.push(fit);
+            continue;
+        }
         if samples.frames.len() < need {
             return Err(Error::unsolvable(
                 path,
@@ -147,13 +157,19 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             }
             JointType::Revolute => {
                 let previous = topo.previous_joint(j).map(|p| fits[p].v).unwrap_or_else(Vector3::zeros);
-                joint::fit_revolute(&tj.name, child_name, samples, noise[tj.parent], noise[tj.child], &previous)
+                joint::fit_revolute(
+                    &tj.name,
+                    child_name,
+                    samples,
+                    noise[tj.parent],
+                    noise[tj.child],
+                    &previous,
+                    opts.frames_at_joints,
+                )
             }
         };
         let mut fit = fit;
-        if subsample.is_some() {
-            fit.outlier_frames = fit.outliers_in(&all);
-        }
+        fit.outlier_frames = fit.outliers_in(&all);
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
     }
@@ -164,7 +180,12 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     let flagged = joint_flags(&fits, nf);
     let jumps = jump_flags(&meas);
     let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
-    refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
+    // A BVH's segment frames are its joints' own frames, known to the sample: refining them
+    // through a model that cannot follow it (spines of several joints, 3-DOF elbows) would
+    // only move them. Refinement is for noisy marker and tracker frames.
+    if !opts.frames_at_joints {
+        refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
+    }
     let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
     let motion = solve_frames(topo, &geom, &input);
 
@@ -256,6 +277,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         root_poses: motion.root,
         segment_fit,
         warnings,
+        notes: Vec::new(),
     })
 }
 
@@ -400,7 +422,15 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         let mut changed = false;
         for s in 0..ns {
             used[s] = motion.used[s][f];
-            if used[s] && cost[f * ns + s] > (25.0 * typical[s]).max(100.0) {
+            let c = cost[f * ns + s];
+            // A glitch is sudden: far above the same segment's cost in a frame next to it.
+            let around = |g: Option<usize>| {
+                g.filter(|&g| g < nf && motion.used[s][g] && motion.root[g].is_some()).map(|g| cost[g * ns + s])
+            };
+            let calm =
+                [around(f.checked_sub(1)), around(Some(f + 1))].into_iter().flatten().fold(f64::INFINITY, f64::min);
+            let sudden = !calm.is_finite() || c > 5.0 * calm;
+            if used[s] && sudden && c > (25.0 * typical[s]).max(100.0) {
                 used[s] = false;
                 changed = true;
             }

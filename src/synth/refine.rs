@@ -120,7 +120,7 @@ pub(crate) fn refine_points(
             // A spherical joint that never moved stays at its child's origin; a revolute joint
             // whose point the motion fixed keeps that centre, which a hinge model cannot refine.
             let spherical = matches!(geom[j].kind, JointKind::Spherical);
-            if spherical != fits[j].point_from_motion {
+            if fits[j].fixed || spherical != fits[j].point_from_motion {
                 continue;
             }
             let mut n = Matrix6::zeros();
@@ -188,7 +188,7 @@ pub(crate) fn refine_points(
         // SPEC's convention for hinges: the point nearest the previous joint's point.
         for j in 0..nj {
             if let JointKind::Revolute { axis_in_parent: ap, axis_in_child: ac, .. } = &geom[j].kind {
-                if fits[j].point_from_motion {
+                if fits[j].point_from_motion || fits[j].fixed {
                     continue;
                 }
                 let prev = topo.previous_joint(j).map(|p| geom[p].v).unwrap_or_else(Vector3::zeros);

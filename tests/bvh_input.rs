@@ -1,0 +1,172 @@
+//! Real BVH captures in (the third-party files of ../shared/data/bvh, read from there): every
+//! one solves end to end with human-pelvis, and the solved joints sit on the BVH's own joints,
+//! which are true rotation centres. Malformed files get an error with the line number.
+
+mod common;
+
+use common::kinsynth;
+use kinsynth::input::bvh;
+use kinsynth::synth::{SolveOptions, solve};
+use kinsynth::topology::Topology;
+use nalgebra::Point3;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/bvh").join(name)
+}
+
+const FILES: [&str; 4] = [
+    "cmu_deepmotion_example.bvh",
+    "mixamo_test_freebvh.bvh",
+    "mocapbank_test_mocapbank.bvh",
+    "biovision_example_bvhio.bvh",
+];
+
+#[test]
+fn every_shared_bvh_solves_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    for f in FILES {
+        let out = dir.path().join(f);
+        let r =
+            kinsynth(dir.path(), &["solve", data(f).to_str().unwrap(), "--out-dir", out.to_str().unwrap(), "--quiet"]);
+        assert_eq!(r.code, 0, "{f}: {}", r.stderr);
+        for o in ["skeleton.json", "animation.glb", "animation.bvh"] {
+            assert!(out.join(o).is_file(), "{f}: {o}");
+        }
+        let rep: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("skeleton.json")).unwrap()).unwrap();
+        assert_eq!(rep["root"], "pelvis");
+        assert!(rep["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("BVH units taken as")));
+    }
+}
+
+/// RMS over the frames of the distance between the solved joint point, carried by its parent
+/// segment's measured pose, and the BVH's own joint (the child segment's origin), in metres.
+fn joint_errors(file: &str) -> (BTreeMap<String, f64>, Vec<String>) {
+    let path = data(file);
+    let topo = Topology::human_pelvis();
+    let b = bvh::read(&path).unwrap();
+    let cap = bvh::to_capture(&path, &b, &topo.segments, &BTreeMap::new()).unwrap().capture;
+    let sk = solve(&cap, &topo, &SolveOptions { frames_at_joints: true, ..Default::default() }).unwrap();
+    let mut out = BTreeMap::new();
+    for j in &sk.joints {
+        let (p, c) = (&cap.segments[j.parent].poses, &cap.segments[j.child].poses);
+        let mut sum = 0.0;
+        for (mp, mc) in p.iter().zip(c) {
+            let carried = mp.unwrap() * Point3::from(j.center_in_parent);
+            sum += (carried.coords - mc.unwrap().translation.vector).norm_squared();
+        }
+        out.insert(j.name.clone(), (sum / p.len() as f64).sqrt());
+    }
+    (out, sk.warnings)
+}
+
+#[test]
+fn solved_joints_sit_on_the_bvh_joints() {
+    let bounded = ["elbow", "wrist", "knee", "ankle", "hip"];
+    for f in FILES {
+        let (errors, warnings) = joint_errors(f);
+        for (name, e) in &errors {
+            let limb = name.trim_start_matches("left_").trim_start_matches("right_");
+            eprintln!("{f}: {name} {:.3} mm", e * 1e3);
+            if !bounded.contains(&limb) {
+                continue;
+            }
+            let still = warnings
+                .iter()
+                .any(|w| w.starts_with(&format!("{name}:")) && (w.contains("never moved") || w.contains("too few")));
+            assert!(*e <= 1e-3 || still, "{f}: {name} is {:.3} mm from the BVH joint", e * 1e3);
+        }
+    }
+}
+
+#[test]
+fn mixamo_names_with_colons_map_and_a_map_file_overrides() {
+    let b = bvh::read(&data("mixamo_test_freebvh.bvh")).unwrap();
+    assert!(b.joints.iter().any(|j| j.name == "mixamorig:LeftForeArm"));
+    let topo = Topology::human_pelvis();
+    let map = bvh::map_segments(&b, &topo.segments, &BTreeMap::new(), Path::new("m.bvh")).unwrap();
+    let chest = topo.segments.iter().position(|s| s == "chest").unwrap();
+    assert_eq!(b.joints[map[chest]].name, "mixamorig:Spine2");
+    let explicit = BTreeMap::from([("chest".to_string(), "mixamorig:Spine1".to_string())]);
+    let map = bvh::map_segments(&b, &topo.segments, &explicit, Path::new("m.bvh")).unwrap();
+    assert_eq!(b.joints[map[chest]].name, "mixamorig:Spine1");
+    let missing = BTreeMap::from([("chest".to_string(), "NoSuchJoint".to_string())]);
+    let e = bvh::map_segments(&b, &topo.segments, &missing, Path::new("m.bvh")).unwrap_err().to_string();
+    assert!(e.contains("segment chest") && e.contains("NoSuchJoint"), "{e}");
+}
+
+#[test]
+fn convert_writes_a_pose_file_that_solves() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let r =
+        kinsynth(d, &["convert", data("mocapbank_test_mocapbank.bvh").to_str().unwrap(), "--out", "p.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = kinsynth(d, &["solve", "p.json", "--topology", "human-pelvis", "--report", "r.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}
+
+#[test]
+fn an_unmapped_segment_lists_what_the_file_has() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let text = "HIERARCHY\nROOT Base\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n JOINT Arm\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0 0 0 0 0 0 0\n0 0 0 0 0 0 10 0 0\n";
+    std::fs::write(d.join("tiny.bvh"), text).unwrap();
+    let r = kinsynth(d, &["solve", "tiny.bvh", "--out-dir", "out"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("tiny.bvh") && r.stderr.contains("segment pelvis") && r.stderr.contains("Base, Arm"),
+        "{}",
+        r.stderr
+    );
+    assert!(!d.join("out").exists() || common::files(&d.join("out")).is_empty());
+}
+
+#[test]
+fn malformed_bvh_files_name_the_line() {
+    let good = std::fs::read_to_string(data("biovision_example_bvhio.bvh")).unwrap();
+    let lines: Vec<&str> = good.lines().collect();
+    let motion = lines.iter().position(|l| l.trim() == "MOTION").unwrap();
+    let mut cases: Vec<(String, &str, String)> = Vec::new();
+    // Truncated motion: the last frame line is gone.
+    cases.push((lines[..lines.len() - 1].join("\n"), "truncated", String::new()));
+    // A frame with one value too many.
+    let mut extra = lines.clone();
+    let last = extra.len() - 1;
+    let longer = format!("{} 0", extra[last]);
+    extra[last] = &longer;
+    cases.push((extra.join("\n"), "values", format!("line {}", last + 1)));
+    // A second HIERARCHY.
+    let mut twice = lines.clone();
+    twice.insert(2, "HIERARCHY");
+    cases.push((twice.join("\n"), "second HIERARCHY", "line 3".into()));
+    // A JOINT before any ROOT.
+    let mut early = lines.clone();
+    early.insert(1, "JOINT Stray");
+    cases.push((early.join("\n"), "JOINT outside the hierarchy", "line 2".into()));
+    // A value that is not a number.
+    let mut nan = lines.clone();
+    let first = motion + 3;
+    let bad = nan[first].replacen(|c: char| c.is_ascii_digit(), "x", 1);
+    nan[first] = &bad;
+    cases.push((nan.join("\n"), "not a number", format!("line {}", first + 1)));
+    // A declared channel count that does not match.
+    let mut count = good.replacen("CHANNELS 3", "CHANNELS 4", 1);
+    cases.push((std::mem::take(&mut count), "declares 4 channels", String::new()));
+    let dir = tempfile::tempdir().unwrap();
+    for (i, (text, what, line)) in cases.iter().enumerate() {
+        let name = format!("bad{i}.bvh");
+        std::fs::write(dir.path().join(&name), text).unwrap();
+        let r = kinsynth(dir.path(), &["solve", &name, "--out-dir", "out"]);
+        assert_eq!(r.code, 1, "{what}: {}", r.stderr);
+        assert!(
+            r.stderr.contains(&name) && r.stderr.contains(what) && r.stderr.contains("line "),
+            "{what}: {}",
+            r.stderr
+        );
+        assert!(r.stderr.contains(line.as_str()), "{what}: expected {line}: {}", r.stderr);
+        assert!(!r.stderr.contains("panicked"));
+    }
+}
