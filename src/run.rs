@@ -48,7 +48,7 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         None => Default::default(),
     };
     progress(quiet, &format!("reading {}", a.input.display()));
-    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map)?;
+    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.markers.as_deref())?;
     progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
     let opts = SolveOptions { reference_frame: a.reference_frame, frames_at_joints: kind == InputKind::Bvh };
     let mut skeleton = solve(&capture, &topology, &opts)?;
@@ -160,11 +160,28 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
             }
             c.capture
         }
-        _ => {
+        InputKind::C3d => {
+            let Some(set) = &a.markers else {
+                return Err(Error::Usage(format!(
+                    "{}: a C3D capture needs --markers art-human or a marker-set file",
+                    a.input.display()
+                )));
+            };
+            let set = crate::input::c3d::MarkerSet::from_arg(set)?;
+            let markers = crate::input::c3d::read_markers(&a.input)?;
+            let (capture, notes) = crate::input::c3d::to_capture(&a.input, &markers, &set)?;
+            if !quiet {
+                for n in &notes {
+                    eprintln!("note: {n}");
+                }
+            }
+            capture
+        }
+        InputKind::PoseFile => {
             return Err(Error::input(
                 &a.input,
                 Location::default(),
-                "convert reads BVH captures (.bvh); C3D is not available yet",
+                "convert reads BVH (.bvh) and C3D (.c3d) captures",
             ));
         }
     };

@@ -1,7 +1,8 @@
 //! Readers that turn an input file into a [`Capture`](crate::Capture): kinsynth pose files
-//! and BVH captures.
+//! BVH and C3D captures.
 
 pub mod bvh;
+pub mod c3d;
 pub mod pose_json;
 
 use crate::error::{Error, Location, Result};
@@ -49,7 +50,12 @@ pub fn read_map(path: &Path) -> Result<BTreeMap<String, String>> {
 
 /// Reads any supported capture for `topology`: what a BVH capture's joints were mapped onto
 /// and what its units were taken as come back as notes.
-pub fn read_for(path: &Path, topology: &Topology, map: &BTreeMap<String, String>) -> Result<(Capture, Vec<String>)> {
+pub fn read_for(
+    path: &Path,
+    topology: &Topology,
+    map: &BTreeMap<String, String>,
+    markers: Option<&str>,
+) -> Result<(Capture, Vec<String>)> {
     match InputKind::of(path) {
         InputKind::PoseFile => Ok((pose_json::read(path)?, Vec::new())),
         InputKind::Bvh => {
@@ -58,7 +64,14 @@ pub fn read_for(path: &Path, topology: &Topology, map: &BTreeMap<String, String>
             Ok((c.capture, c.notes))
         }
         InputKind::C3d => {
-            Err(Error::input(path, Location::default(), "C3D input is not available in this kinsynth yet"))
+            let Some(set) = markers else {
+                return Err(Error::Usage(format!(
+                    "{}: a C3D capture needs --markers art-human or a marker-set file",
+                    path.display()
+                )));
+            };
+            let set = c3d::MarkerSet::from_arg(set)?;
+            c3d::to_capture(path, &c3d::read_markers(path)?, &set)
         }
     }
 }
@@ -66,5 +79,5 @@ pub fn read_for(path: &Path, topology: &Topology, map: &BTreeMap<String, String>
 /// Reads any supported capture file, chosen by its extension, for its default topology.
 pub fn read_capture(path: &Path) -> Result<Capture> {
     let topo = Topology::from_arg(InputKind::of(path).default_topology())?;
-    read_for(path, &topo, &BTreeMap::new()).map(|(c, _)| c)
+    read_for(path, &topo, &BTreeMap::new(), Some("art-human")).map(|(c, _)| c)
 }
