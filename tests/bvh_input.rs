@@ -49,6 +49,24 @@ fn joint_errors(file: &str) -> (BTreeMap<String, f64>, Vec<String>) {
     let b = bvh::read(&path).unwrap();
     let cap = bvh::to_capture(&path, &b, &topo.segments, &BTreeMap::new()).unwrap().capture;
     let sk = solve(&cap, &topo, &SolveOptions { frames_at_joints: true, ..Default::default() }).unwrap();
+    // The report's own positions (forward kinematics of the solved skeleton) against the BVH
+    // joints: the clavicles, multi-joint spines and 3-DOF elbows of these skeletons are not in
+    // the model, so this is printed, not bounded.
+    let positions = kinsynth::export::report::build(&sk);
+    for j in &positions.joints {
+        let child = sk.joints.iter().find(|s| s.name == j.name).unwrap().child;
+        let track = &cap.segments[child].poses;
+        let mut sum = 0.0;
+        for (p, m) in j.positions.iter().zip(track) {
+            let p = p.unwrap();
+            sum += (nalgebra::Vector3::new(p[0], p[1], p[2]) - m.unwrap().translation.vector).norm_squared();
+        }
+        eprintln!(
+            "{file}: report positions of {} {:.3} mm RMS from the BVH joint",
+            j.name,
+            (sum / track.len() as f64).sqrt() * 1e3
+        );
+    }
     let mut out = BTreeMap::new();
     for j in &sk.joints {
         let (p, c) = (&cap.segments[j.parent].poses, &cap.segments[j.child].poses);
