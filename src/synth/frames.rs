@@ -185,6 +185,7 @@ pub struct FrameSolver<'a> {
     g: Vec<f64>,
     poses: Vec<Isometry3<f64>>,
     seg_cost: Vec<f64>,
+    seg_err: Vec<(f64, f64)>,
     plan: CholeskyPlan,
     inv_diag: Vec<f64>,
     dx: Vec<f64>,
@@ -276,6 +277,7 @@ impl<'a> FrameSolver<'a> {
             g: vec![0.0; n],
             poses: vec![Isometry3::identity(); topo.segments.len()],
             seg_cost: vec![0.0; topo.segments.len()],
+            seg_err: vec![(0.0, 0.0); topo.segments.len()],
             plan,
             inv_diag: vec![0.0; n],
             dx: vec![0.0; n],
@@ -314,6 +316,23 @@ impl<'a> FrameSolver<'a> {
         (r, r.iter().map(|x| x * x).sum())
     }
 
+    /// Stores segment s's weighted squared residual and its position (m) and orientation
+    /// (rad) errors; zero for an unused segment.
+    fn record(&mut self, s: usize, meas: &[Option<Isometry3<f64>>], used: &[bool]) {
+        let (c, e) = match (&meas[s], used[s]) {
+            (Some(m), true) => {
+                let (r, e2) = self.residual(s, m);
+                let (wr, wt) = self.inv_sigma[s];
+                let rot = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / wr;
+                let pos = (r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() / wt;
+                (e2, (pos, rot))
+            }
+            _ => (0.0, (0.0, 0.0)),
+        };
+        self.seg_cost[s] = c;
+        self.seg_err[s] = e;
+    }
+
     /// Linearises the fit at the current poses (`forward` done): fills the gradient and, with
     /// `hessian`, the normal matrix; stores each used segment's weighted squared residual and
     /// returns the cost.
@@ -329,6 +348,7 @@ impl<'a> FrameSolver<'a> {
         // Per segment: φ_s = P_sᵀ ρ_s and M_s = P_sᵀ P_s.
         for s in 0..ns {
             self.seg_cost[s] = 0.0;
+            self.seg_err[s] = (0.0, 0.0);
             self.phi[s] = Vector6::zeros();
             if hessian {
                 self.inertia[s] = Matrix6::zeros();
@@ -341,6 +361,10 @@ impl<'a> FrameSolver<'a> {
             self.seg_cost[s] = e2;
             cost += e2;
             let (wr, wt) = self.inv_sigma[s];
+            self.seg_err[s] = (
+                (r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() / wt,
+                (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / wr,
+            );
             let r_rot = Vector3::new(r[0], r[1], r[2]);
             let r_pos = Vector3::new(r[3], r[4], r[5]);
             // d log(exp(δ)·R) = J_l⁻¹(r)·δ: the exact derivative keeps the minimum exact.
@@ -350,16 +374,19 @@ impl<'a> FrameSolver<'a> {
             let force = wt * r_pos;
             self.phi[s] = Vector6::new(tau.x, tau.y, tau.z, force.x, force.y, force.z);
             if hessian {
-                let wt2 = wt * wt;
-                let px = p.cross_matrix();
-                let top_left = a.transpose() * a + wt2 * (px.transpose() * px);
-                let top_right = wt2 * px;
-                let mut mm = Matrix6::zeros();
-                mm.fixed_view_mut::<3, 3>(0, 0).copy_from(&top_left);
-                mm.fixed_view_mut::<3, 3>(0, 3).copy_from(&top_right);
-                mm.fixed_view_mut::<3, 3>(3, 0).copy_from(&top_right.transpose());
-                mm.fixed_view_mut::<3, 3>(3, 3).copy_from(&(nalgebra::Matrix3::identity() * wt2));
-                self.inertia[s] = mm;
+                // The normal matrix takes J_l⁻¹ = I (it is I + O(residual)): that only moves the
+                // iteration's path, not where it ends, which the exact gradient fixes. Then
+                // PᵀP = [wr² I + wt² (|p|² I − p pᵀ), wt² [p]×; wt² [p]×ᵀ, wt² I].
+                let (wr2, wt2) = (wr * wr, wt * wt);
+                let d = wr2 + wt2 * p.norm_squared();
+                let pp = p * p.transpose();
+                let px = p.cross_matrix() * wt2;
+                self.inertia[s] = Matrix6::from_fn(|i, k| match (i < 3, k < 3) {
+                    (true, true) => (if i == k { d } else { 0.0 }) - wt2 * pp[(i, k)],
+                    (true, false) => px[(i, k - 3)],
+                    (false, true) => px[(k, i - 3)],
+                    (false, false) => if i == k { wt2 } else { 0.0 },
+                });
             }
         }
         // Subtree sums, leaves first; the root segment's sum covers everything.
@@ -574,7 +601,7 @@ impl<'a> FrameSolver<'a> {
                 // A step this small cannot make things worse; take it without a new gradient.
                 st.clone_from(&trial);
                 for s in 0..meas.len() {
-                    self.seg_cost[s] = if used[s] { self.residual(s, meas[s].as_ref().unwrap()).1 } else { 0.0 };
+                    self.record(s, meas, used);
                 }
                 current = true;
                 break;
@@ -608,7 +635,7 @@ impl<'a> FrameSolver<'a> {
         if !current {
             self.forward(st);
             for s in 0..meas.len() {
-                self.seg_cost[s] = if used[s] { self.residual(s, meas[s].as_ref().unwrap()).1 } else { 0.0 };
+                self.record(s, meas, used);
             }
         }
         &self.seg_cost
@@ -623,28 +650,73 @@ impl<'a> FrameSolver<'a> {
         held: &FrameState,
         st: &mut FrameState,
     ) -> bool {
+        self.initial_state_with(meas, used, held, None, st)
+    }
+
+    /// [`initial_state`](Self::initial_state), but where `before` (the frame before `held`)
+    /// is given, each joint starts from the two frames' motion carried on at constant velocity
+    /// if that agrees with the measured relative rotation to within five times its noise (and
+    /// 1° at least): that start carries the fitted, not the raw, noise.
+    pub fn initial_state_with(
+        &mut self,
+        meas: &[Option<Isometry3<f64>>],
+        used: &[bool],
+        held: &FrameState,
+        before: Option<&FrameState>,
+        st: &mut FrameState,
+    ) -> bool {
         st.clone_from(held);
         self.prior.clone_from(held);
+        let spread = |s: usize| 1.0 / self.inv_sigma[s].0;
         for (j, joint) in self.topo.joints.iter().enumerate() {
             let (Some(p), Some(c)) = (&meas[joint.parent], &meas[joint.child]) else { continue };
             if !(used[joint.parent] && used[joint.child]) {
                 continue;
             }
             let rel = p.rotation.inverse() * c.rotation;
+            // Within the tolerance angle τ of `rel` when |q·rel| > cos(τ/2).
+            let tol = (5.0 * 3f64.sqrt() * spread(joint.parent).hypot(spread(joint.child))).max(1f64.to_radians());
+            let close = |q: &UnitQuaternion<f64>| q.quaternion().dot(rel.quaternion()).abs() > (0.5 * tol).cos();
             match &self.geom[j].kind {
-                JointKind::Spherical => st.rotations[j] = rel,
+                JointKind::Spherical => {
+                    st.rotations[j] = rel;
+                    if let Some(b) = before {
+                        let q = unit(&(held.rotations[j] * b.rotations[j].inverse() * held.rotations[j]));
+                        if close(&q) {
+                            st.rotations[j] = q;
+                        }
+                    }
+                }
                 JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                    let axis = Unit::new_unchecked(*axis_in_parent);
+                    if let Some(b) = before {
+                        let a = 2.0 * held.angles[j] - b.angles[j];
+                        let q = UnitQuaternion::from_axis_angle(&axis, a) * zero_rotation;
+                        if close(&q) {
+                            st.angles[j] = a;
+                            st.rotations[j] = q;
+                            continue;
+                        }
+                    }
                     let a = super::joint::twist_about(&(rel * zero_rotation.inverse()), axis_in_parent);
                     let prev = held.angles[j];
                     st.angles[j] = prev + crate::skeleton::wrap_angle(a - prev);
-                    st.rotations[j] =
-                        UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), st.angles[j])
-                            * zero_rotation;
+                    st.rotations[j] = UnitQuaternion::from_axis_angle(&axis, st.angles[j]) * zero_rotation;
                 }
             }
         }
         if used[0] {
             st.root = meas[0].unwrap();
+            if let Some(b) = before {
+                let t = 2.0 * held.root.translation.vector - b.root.translation.vector;
+                let r = unit(&(held.root.rotation * b.root.rotation.inverse() * held.root.rotation));
+                let (rot_tol, pos_tol) =
+                    ((5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()), (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01));
+                let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > (0.5 * rot_tol).cos();
+                if (t - st.root.translation.vector).norm() < pos_tol && near {
+                    st.root = Isometry3::from_parts(Translation3::from(t), r);
+                }
+            }
             return true;
         }
         // The root is not measured: carry it from the first used segment, nearest the root.
@@ -661,55 +733,8 @@ impl<'a> FrameSolver<'a> {
 
     /// The position (metres) and orientation (radians) error of each used segment, for the
     /// poses of the last `fit`.
-    pub fn errors(&self, meas: &[Option<Isometry3<f64>>], used: &[bool], out: &mut [(f64, f64)]) {
-        for s in 0..meas.len() {
-            out[s] = match (&meas[s], used[s]) {
-                (Some(m), true) => {
-                    let p = &self.poses[s];
-                    (
-                        (p.translation.vector - m.translation.vector).norm(),
-                        log_rotation(&(p.rotation * m.rotation.inverse())).norm(),
-                    )
-                }
-                _ => (0.0, 0.0),
-            };
-        }
-    }
-
-    /// Replaces the closed-form start `st` by the motion of the two frames before it carried on
-    /// at constant velocity (`last`, then `before`), wherever the two agree to within five
-    /// times the closed form's own noise (and 1°, 1 cm at least): that start is closer, since it
-    /// carries fitted, not raw, noise.
-    pub fn predict(&self, st: &mut FrameState, last: &FrameState, before: &FrameState) {
-        let spread = |s: usize| 1.0 / self.inv_sigma[s].0;
-        for (j, (g, joint)) in self.geom.iter().zip(&self.topo.joints).enumerate() {
-            let tol = (5.0 * 3f64.sqrt() * spread(joint.parent).hypot(spread(joint.child))).max(1f64.to_radians());
-            match &g.kind {
-                JointKind::Spherical => {
-                    let q = unit(&(last.rotations[j] * before.rotations[j].inverse() * last.rotations[j]));
-                    if q.angle_to(&st.rotations[j]) < tol {
-                        st.rotations[j] = q;
-                    }
-                }
-                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
-                    let a = 2.0 * last.angles[j] - before.angles[j];
-                    if (a - st.angles[j]).abs() < tol {
-                        st.angles[j] = a;
-                        st.rotations[j] =
-                            UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), a) * zero_rotation;
-                    }
-                }
-            }
-        }
-        let t = 2.0 * last.root.translation.vector - before.root.translation.vector;
-        let r = unit(&(last.root.rotation * before.root.rotation.inverse() * last.root.rotation));
-        let (rot_tol, pos_tol) = (
-            (5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()),
-            (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01),
-        );
-        if (t - st.root.translation.vector).norm() < pos_tol && r.angle_to(&st.root.rotation) < rot_tol {
-            st.root = Isometry3::from_parts(Translation3::from(t), r);
-        }
+    pub fn errors(&self, out: &mut [(f64, f64)]) {
+        out.copy_from_slice(&self.seg_err);
     }
 
     /// Makes `st` what joints whose child is left out are pulled towards.

@@ -26,7 +26,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
 
 /// At most this many frames, evenly spread, take part in each joint's own fit.
-const JOINT_FIT_FRAMES: usize = 1000;
+const JOINT_FIT_FRAMES: usize = 600;
 /// At most this many frames, evenly spread, take part in the refinement of joint points.
 const REFINE_FRAMES: usize = 300;
 /// Rounds of refinement (per-frame fit, then joint points).
@@ -397,12 +397,10 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
                 motion.outlier[s][f] = true;
             }
         }
-        if solver.initial_state(&frame_meas, &used, &held, &mut st) {
-            if f >= 2 && motion.root[f - 1].is_some() && motion.root[f - 2].is_some() {
-                solver.predict(&mut st, &held, &held2);
-            }
+        let before = (f >= 2 && motion.root[f - 1].is_some() && motion.root[f - 2].is_some()).then_some(&held2);
+        if solver.initial_state_with(&frame_meas, &used, &held, before, &mut st) {
             cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
-            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
             store(f, &st, &used, &mut motion);
             std::mem::swap(&mut held, &mut held2);
             held.clone_from(&st);
@@ -451,7 +449,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         }
         if solver.initial_state(&frame_meas, &used, &held, &mut st) {
             solver.fit(&mut st, &frame_meas, &used);
-            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
             for s in 0..ns {
                 if motion.used[s][f] && !used[s] {
                     motion.outlier[s][f] = true;
@@ -554,7 +552,7 @@ fn bridge_left_out(
             solver.set_prior_sigma(BRIDGE_SIGMA_RAD * (0.5 * span.max(2) as f64).powi(2));
             solver.fit(&mut st, &frame_meas, &used);
             solver.set_prior_sigma(frames::PRIOR_SIGMA_RAD);
-            solver.errors(&frame_meas, &used, &mut motion.errors[f * ns..(f + 1) * ns]);
+            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
             motion.root[f] = Some(st.root);
             for j in 0..nj {
                 motion.rotations[j][f] = st.rotations[j];

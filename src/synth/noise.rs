@@ -30,8 +30,8 @@ impl Noise {
 pub fn estimate(poses: &[Option<Isometry3<f64>>]) -> Noise {
     let mut dt = Vec::new();
     let mut dr = Vec::new();
-    // A few thousand windows pin a median to about a percent; more only cost time.
-    let every = (poses.len() / 3000).max(1);
+    // A thousand or two windows pin a median to a few percent; more only cost time.
+    let every = (poses.len() / 1500).max(1);
     for w in poses.windows(5).step_by(every) {
         let [Some(a), Some(b), Some(c), Some(d), Some(e)] = [w[0], w[1], w[2], w[3], w[4]] else {
             continue;
@@ -65,14 +65,13 @@ pub fn jumps(poses: &[Option<Isometry3<f64>>]) -> Vec<bool> {
     for f in 1..n.saturating_sub(1) {
         let (Some(a), Some(b), Some(c)) = (poses[f - 1], poses[f], poses[f + 1]) else { continue };
         let mid_t = 0.5 * (a.translation.vector + c.translation.vector);
-        // The normalised sum is the half-way rotation (nlerp at ½ is slerp at ½).
-        let (qa, mut qc) = (*a.rotation.quaternion(), *c.rotation.quaternion());
-        if qa.dot(&qc) < 0.0 {
-            qc = -qc;
-        }
-        let mid_r = nalgebra::UnitQuaternion::new_normalize(qa + qc);
-        // Twice the vector part's length is the angle, to well within this test's needs.
-        let turn = 2.0 * (b.rotation * mid_r.inverse()).imag().norm();
+        // The half-way rotation is the normalised mean of the neighbours' quaternions; left
+        // unnormalised it is short by about θ²/32 for a step θ between frames, and twice the
+        // distance to it is still the angle to well within what this test needs.
+        let qb = *b.rotation.quaternion();
+        let align = |q: nalgebra::Quaternion<f64>| if q.dot(&qb) < 0.0 { -q } else { q };
+        let mid = (align(*a.rotation.quaternion()) + align(*c.rotation.quaternion())) * 0.5;
+        let turn = 2.0 * (qb - mid).norm();
         dev[f] = Some(((b.translation.vector - mid_t).norm(), turn));
     }
     let mut ts: Vec<f64> = dev.iter().flatten().map(|d| d.0).collect();
