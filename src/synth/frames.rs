@@ -385,7 +385,13 @@ impl<'a> FrameSolver<'a> {
                     (true, true) => (if i == k { d } else { 0.0 }) - wt2 * pp[(i, k)],
                     (true, false) => px[(i, k - 3)],
                     (false, true) => px[(k, i - 3)],
-                    (false, false) => if i == k { wt2 } else { 0.0 },
+                    (false, false) => {
+                        if i == k {
+                            wt2
+                        } else {
+                            0.0
+                        }
+                    }
                 });
             }
         }
@@ -710,8 +716,10 @@ impl<'a> FrameSolver<'a> {
             if let Some(b) = before {
                 let t = 2.0 * held.root.translation.vector - b.root.translation.vector;
                 let r = unit(&(held.root.rotation * b.root.rotation.inverse() * held.root.rotation));
-                let (rot_tol, pos_tol) =
-                    ((5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()), (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01));
+                let (rot_tol, pos_tol) = (
+                    (5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()),
+                    (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01),
+                );
                 let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > (0.5 * rot_tol).cos();
                 if (t - st.root.translation.vector).norm() < pos_tol && near {
                     st.root = Isometry3::from_parts(Translation3::from(t), r);

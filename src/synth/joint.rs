@@ -35,6 +35,11 @@ impl JointSamples {
         let matrices = relative.iter().map(|r| r.rotation.to_rotation_matrix().into_inner()).collect();
         JointSamples { frames, relative, matrices }
     }
+
+    /// Samples only classified, never fitted: no rotation matrices.
+    pub fn without_matrices(frames: Vec<usize>, relative: Vec<Isometry3<f64>>) -> Self {
+        JointSamples { frames, relative, matrices: Vec::new() }
+    }
 }
 
 /// What the joint estimator found.
@@ -81,8 +86,8 @@ impl JointFit {
         let badness: Vec<f64> = s
             .relative
             .iter()
-            .zip(&s.matrices)
-            .map(|(rel, r)| {
+            .map(|rel| {
+                let r = rel.rotation;
                 let point = (self.u - r * self.v - rel.translation.vector).norm() / (TUKEY_C * pos);
                 let axis = hinge.map_or(0.0, |(ap, ac, sa)| (r * ac - ap).norm() / (TUKEY_C * sa));
                 point.max(axis)

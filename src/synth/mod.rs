@@ -119,17 +119,16 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
                 relative.push(p.inverse() * c);
             }
         }
-        let all = JointSamples::new(frames, relative);
-        // The joint's own fit is the start of the whole-skeleton refinement; a few thousand
-        // frames spread over the capture fix it as well as all of them, at a fraction of the cost.
-        let every = all.frames.len().div_ceil(JOINT_FIT_FRAMES).max(1);
-        let subsample = (every > 1).then(|| {
-            JointSamples::new(
-                all.frames.iter().step_by(every).copied().collect(),
-                all.relative.iter().step_by(every).copied().collect(),
-            )
-        });
-        let samples = subsample.as_ref().unwrap_or(&all);
+        // The joint's own fit is the start of the whole-skeleton refinement; a few hundred
+        // frames spread over the capture fix it as well as all of them, at a fraction of the
+        // cost. Every frame is then classified against it.
+        let every = frames.len().div_ceil(JOINT_FIT_FRAMES).max(1);
+        let samples = JointSamples::new(
+            frames.iter().step_by(every).copied().collect(),
+            relative.iter().step_by(every).copied().collect(),
+        );
+        let all = JointSamples::without_matrices(frames, relative);
+        let samples = &samples;
         let need = min_frames(tj.kind);
         if samples.frames.len() < need && opts.frames_at_joints && !samples.frames.is_empty() {
             let fit = joint::at_child_origin(&tj.name, &topo.segments[tj.child], samples, tj.kind);
