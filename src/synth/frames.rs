@@ -819,95 +819,94 @@ pub fn blame(topo: &Topology, measured: &[bool], flagged: &[bool], jumps: &[bool
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::generate::{GenerateOptions, generate};
+    use crate::generate::{GenerateOptions, Generated, generate};
+    use rand::{Rng, SeedableRng};
 
-    /// The analytic gradient of the frame cost matches finite differences.
-    #[test]
-    fn gradient_matches_finite_differences() {
+    /// A generated capture of the human topology and its true joint geometry.
+    fn truth(frames: usize) -> (Topology, Generated, Vec<JointGeometry>) {
         let topo = Topology::human();
-        let g = generate(&topo, &GenerateOptions { frames: 3, noise_mm: 5.0, noise_deg: 3.0, ..Default::default() });
-        let geom: Vec<JointGeometry> = g
+        let g = generate(&topo, &GenerateOptions { frames, noise_mm: 5.0, noise_deg: 3.0, ..Default::default() });
+        let geom = g
             .truth
             .joints
             .iter()
             .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
             .collect();
+        (topo, g, geom)
+    }
+
+    /// The true state of frame f.
+    fn true_state(g: &Generated, f: usize) -> FrameState {
+        FrameState {
+            root: g.truth.root_poses[f].unwrap(),
+            rotations: g.truth.joints.iter().map(|j| j.relative_rotations[f]).collect(),
+            angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(f).copied().unwrap_or(0.0)).collect(),
+        }
+    }
+
+    /// The true (noise-free) segment poses of frame f.
+    fn exact(g: &Generated, f: usize) -> Vec<Option<Isometry3<f64>>> {
+        g.truth.segment_poses(f).unwrap().into_iter().map(Some).collect()
+    }
+
+    /// The gradient after moving variable k of `st` by `step`.
+    fn gradient_after(
+        solver: &mut FrameSolver,
+        st: &FrameState,
+        meas: &[Option<Isometry3<f64>>],
+        k: usize,
+        step: f64,
+    ) -> (f64, Vec<f64>) {
+        let mut s2 = st.clone();
+        let mut dx = vec![0.0; solver.layout.n];
+        dx[k] = step;
+        solver.forward(&s2);
+        solver.apply(&mut s2, &dx);
+        solver.forward(&s2);
+        let used = vec![true; meas.len()];
+        let cost = solver.linearize(&s2, meas, &used, false);
+        (cost, solver.g.clone())
+    }
+
+    /// The analytic gradient of the frame cost matches finite differences (noisy data).
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let (topo, g, geom) = truth(3);
         let noise = vec![Noise { translation_m: 0.001, rotation_rad: 0.01 }; topo.segments.len()];
         let mut solver = FrameSolver::new(&topo, &geom, &noise);
         let meas: Vec<Option<Isometry3<f64>>> = g.capture.segments.iter().map(|s| s.poses[1]).collect();
-        let used = vec![true; meas.len()];
-        let st = FrameState {
-            root: g.truth.root_poses[1].unwrap(),
-            rotations: g.truth.joints.iter().map(|j| j.relative_rotations[1]).collect(),
-            angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(1).copied().unwrap_or(0.0)).collect(),
-        };
+        let st = true_state(&g, 1);
         solver.forward(&st);
-        let c0 = solver.linearize(&st, &meas, &used, true);
-        let grad: Vec<f64> = solver.g.clone();
-        let n = solver.layout.n;
-        for i in 0..n {
-            let eps = 1e-6;
-            let mut cost = |sign: f64| {
-                let mut s2 = st.clone();
-                solver.g.iter_mut().for_each(|x| *x = 0.0);
-                solver.g[i] = sign * eps;
-                solver.forward(&s2);
-                // apply_step without solving
-                let dx = solver.g.clone();
-                solver.apply(&mut s2, &dx);
-                solver.forward(&s2);
-                solver.linearize(&s2, &meas, &used, false)
-            };
-            let fd = (cost(1.0) - cost(-1.0)) / (2.0 * eps) / 2.0;
-            assert!((fd - grad[i]).abs() < 1e-4 * (1.0 + fd.abs()), "var {i}: fd {fd} analytic {} (c0 {c0})", grad[i]);
+        solver.linearize(&st, &meas, &vec![true; meas.len()], true);
+        let grad = solver.g.clone();
+        let eps = 1e-6;
+        for i in 0..solver.layout.n {
+            let fd = (gradient_after(&mut solver, &st, &meas, i, eps).0
+                - gradient_after(&mut solver, &st, &meas, i, -eps).0)
+                / (2.0 * eps)
+                / 2.0;
+            assert!((fd - grad[i]).abs() < 1e-4 * (1.0 + fd.abs()), "var {i}: fd {fd} analytic {}", grad[i]);
         }
     }
-}
-
-#[cfg(test)]
-mod hessian_tests {
-    use super::*;
-    use crate::generate::{GenerateOptions, generate};
 
     /// At a zero-residual state the normal matrix is the Hessian of half the cost: its
     /// product with any direction matches the finite-difference change of the gradient.
     #[test]
     fn normal_matrix_matches_gradient_differences() {
-        let topo = Topology::human();
-        let g = generate(&topo, &GenerateOptions { frames: 3, ..Default::default() });
-        let geom: Vec<JointGeometry> = g
-            .truth
-            .joints
-            .iter()
-            .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
-            .collect();
+        let (topo, g, geom) = truth(3);
         let noise = vec![Noise { translation_m: 0.001, rotation_rad: 0.01 }; topo.segments.len()];
         let mut solver = FrameSolver::new(&topo, &geom, &noise);
-        let meas: Vec<Option<Isometry3<f64>>> = g.truth.segment_poses(1).unwrap().into_iter().map(Some).collect();
-        let used = vec![true; meas.len()];
-        let st = FrameState {
-            root: g.truth.root_poses[1].unwrap(),
-            rotations: g.truth.joints.iter().map(|j| j.relative_rotations[1]).collect(),
-            angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(1).copied().unwrap_or(0.0)).collect(),
-        };
+        let meas = exact(&g, 1);
+        let st = true_state(&g, 1);
         solver.forward(&st);
-        solver.linearize(&st, &meas, &used, true);
+        solver.linearize(&st, &meas, &vec![true; meas.len()], true);
         let n = solver.layout.n;
         let h = solver.h.clone();
         let full = |i: usize, k: usize| if i >= k { h[i * n + k] } else { h[k * n + i] };
+        let eps = 1e-6;
         for k in 0..n {
-            let eps = 1e-6;
-            let mut grad_at = |sign: f64| {
-                let mut s2 = st.clone();
-                let mut dx = vec![0.0; n];
-                dx[k] = sign * eps;
-                solver.forward(&s2);
-                solver.apply(&mut s2, &dx);
-                solver.forward(&s2);
-                solver.linearize(&s2, &meas, &used, false);
-                solver.g.clone()
-            };
-            let (gp, gm) = (grad_at(1.0), grad_at(-1.0));
+            let (gp, gm) =
+                (gradient_after(&mut solver, &st, &meas, k, eps).1, gradient_after(&mut solver, &st, &meas, k, -eps).1);
             for i in 0..n {
                 let fd = (gp[i] - gm[i]) / (2.0 * eps);
                 let an = full(i, k);
@@ -915,46 +914,24 @@ mod hessian_tests {
             }
         }
     }
-}
-
-#[cfg(test)]
-mod convergence_tests {
-    use super::*;
-    use crate::generate::{GenerateOptions, generate};
-    use rand::{Rng, SeedableRng};
 
     /// From a start a few degrees off in every joint, the fit of an exact frame reaches it to
     /// within the convergence criterion.
     #[test]
     fn converges_from_a_perturbed_start() {
-        let topo = Topology::human();
-        let g = generate(&topo, &GenerateOptions { frames: 60, ..Default::default() });
-        let geom: Vec<JointGeometry> = g
-            .truth
-            .joints
-            .iter()
-            .map(|j| JointGeometry { kind: j.kind.clone(), u: j.center_in_parent, v: j.center_in_child })
-            .collect();
+        let (topo, g, geom) = truth(60);
         let noise = vec![Noise::FLOOR; topo.segments.len()];
         let mut solver = FrameSolver::new(&topo, &geom, &noise);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for f in (0..60).step_by(7) {
-            let meas: Vec<Option<Isometry3<f64>>> = g.truth.segment_poses(f).unwrap().into_iter().map(Some).collect();
+            let meas = exact(&g, f);
             let used = vec![true; meas.len()];
-            let truth = FrameState {
-                root: g.truth.root_poses[f].unwrap(),
-                rotations: g.truth.joints.iter().map(|j| j.relative_rotations[f]).collect(),
-                angles: g.truth.joints.iter().map(|j| j.hinge_angles.get(f).copied().unwrap_or(0.0)).collect(),
-            };
+            let truth = true_state(&g, f);
             let mut st = truth.clone();
             for (j, geo) in geom.iter().enumerate() {
                 match &geo.kind {
                     JointKind::Spherical => {
-                        let w = Vector3::new(
-                            rng.random_range(-0.05..0.05),
-                            rng.random_range(-0.05..0.05),
-                            rng.random_range(-0.05..0.05),
-                        );
+                        let w = Vector3::from_fn(|_, _| rng.random_range(-0.05..0.05));
                         st.rotations[j] = UnitQuaternion::from_scaled_axis(w) * st.rotations[j];
                     }
                     JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
