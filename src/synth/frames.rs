@@ -460,17 +460,30 @@ impl<'a> FrameSolver<'a> {
             // Joint b against itself and every variable after it that it couples with (its
             // own later dofs, its ancestors', the root's): every entry of the pattern, which
             // is all the factorisation reads, so nothing needs clearing first.
+            // A rotation about a world axis e_k through c has ξ = (e_k, c × e_k), so M·ξ is
+            // M's column k plus M's right half times c × e_k; a translation's is a column.
+            let unit_rotation = |m: &Matrix6<f64>, k: usize, xi: &Vector6<f64>| -> Vector6<f64> {
+                m.column(k) + m.fixed_columns::<3>(3) * xi.fixed_rows::<3>(3)
+            };
             for (j, geom) in self.geom.iter().enumerate() {
                 let o = self.layout.offset[j];
-                for d in 0..dof(&geom.kind) {
-                    let y = self.acc_inertia[j] * self.twist[o + d];
-                    self.fill_column(o + d, &y);
+                let m = self.acc_inertia[j];
+                match geom.kind {
+                    JointKind::Spherical => {
+                        for d in 0..3 {
+                            let y = unit_rotation(&m, d, &self.twist[o + d]);
+                            self.fill_column(o + d, &y);
+                        }
+                    }
+                    JointKind::Revolute { .. } => {
+                        let y = m * self.twist[o];
+                        self.fill_column(o, &y);
+                    }
                 }
             }
             for d in 0..6 {
                 let b = self.layout.root_offset + d;
-                // The root's translations are unit twists: M·ξ is a column of M.
-                let y = if d >= 3 { m_all.column(d).into_owned() } else { m_all * self.twist[b] };
+                let y = if d >= 3 { m_all.column(d).into_owned() } else { unit_rotation(&m_all, d, &self.twist[b]) };
                 self.fill_column(b, &y);
             }
         }
@@ -696,8 +709,10 @@ impl<'a> FrameSolver<'a> {
                 JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                     let axis = Unit::new_unchecked(*axis_in_parent);
                     if let Some(b) = before {
-                        let a = 2.0 * held.angles[j] - b.angles[j];
-                        let q = UnitQuaternion::from_axis_angle(&axis, a) * zero_rotation;
+                        // Rot(axis, 2θ₁ − θ₂)·zero = exp(axis·(θ₁ − θ₂))·Rot(axis, θ₁)·zero.
+                        let step = held.angles[j] - b.angles[j];
+                        let a = held.angles[j] + step;
+                        let q = unit(&(exp_rotation(&(axis_in_parent * step)) * held.rotations[j]));
                         if close(&q) {
                             st.angles[j] = a;
                             st.rotations[j] = q;

@@ -177,7 +177,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
 
     let mut geom = geom;
     let flagged = joint_flags(&fits, nf);
-    let jumps = jump_flags(&meas);
+    let jumps = jump_flags(&meas, &flagged, topo.joints.len());
     let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
     // A BVH's segment frames are its joints' own frames, known to the sample: refining them
     // through a model that cannot follow it (spines of several joints, 3-DOF elbows) would
@@ -336,13 +336,15 @@ pub(crate) struct FrameInput<'a> {
     pub frame_step: usize,
 }
 
-/// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f.
-fn jump_flags(meas: &[&[Option<Isometry3<f64>>]]) -> Vec<bool> {
+/// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f,
+/// judged where it matters: in the frames where some joint's two segments disagree.
+fn jump_flags(meas: &[&[Option<Isometry3<f64>>]], flagged: &[bool], nj: usize) -> Vec<bool> {
     let ns = meas.len();
     let nf = meas[0].len();
+    let wanted: Vec<bool> = (0..nf).map(|f| flagged[f * nj..(f + 1) * nj].iter().any(|&x| x)).collect();
     let mut out = vec![false; nf * ns];
     for (s, m) in meas.iter().enumerate() {
-        for (f, j) in noise::jumps(m).into_iter().enumerate() {
+        for (f, j) in noise::jumps(m, &wanted).into_iter().enumerate() {
             out[f * ns + s] = j;
         }
     }
@@ -390,7 +392,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         used.copy_from_slice(&measured);
         let flags = &flagged[f * nj..(f + 1) * nj];
         let jump = &jumps[f * ns..(f + 1) * ns];
-        if flags.iter().any(|&x| x) || jump.iter().any(|&x| x) {
+        if flags.iter().any(|&x| x) {
             for s in frames::blame(topo, &measured, flags, jump) {
                 used[s] = false;
                 motion.outlier[s][f] = true;

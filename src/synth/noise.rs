@@ -59,11 +59,15 @@ pub fn estimate(poses: &[Option<Isometry3<f64>>]) -> Noise {
 /// Frames where a segment's sample jumps away from both its neighbours in time: far from the
 /// midpoint of the frames before and after (in units of the segment's usual distance from
 /// it), and a clear peak, since a glitch also moves its neighbours' midpoints by half as much.
-pub fn jumps(poses: &[Option<Isometry3<f64>>]) -> Vec<bool> {
+/// Only the frames marked in `wanted` are judged (the others come back `false`); the usual
+/// distance is learned from about a thousand frames spread over the capture.
+pub fn jumps(poses: &[Option<Isometry3<f64>>], wanted: &[bool]) -> Vec<bool> {
     let n = poses.len();
-    let mut dev = vec![None; n];
-    for f in 1..n.saturating_sub(1) {
-        let (Some(a), Some(b), Some(c)) = (poses[f - 1], poses[f], poses[f + 1]) else { continue };
+    let dev = |f: usize| -> Option<(f64, f64)> {
+        if f == 0 || f + 1 >= n {
+            return None;
+        }
+        let (Some(a), Some(b), Some(c)) = (poses[f - 1], poses[f], poses[f + 1]) else { return None };
         let mid_t = 0.5 * (a.translation.vector + c.translation.vector);
         // The half-way rotation is the normalised mean of the neighbours' quaternions; left
         // unnormalised it is short by about θ²/32 for a step θ between frames, and twice the
@@ -71,22 +75,26 @@ pub fn jumps(poses: &[Option<Isometry3<f64>>]) -> Vec<bool> {
         let qb = *b.rotation.quaternion();
         let align = |q: nalgebra::Quaternion<f64>| if q.dot(&qb) < 0.0 { -q } else { q };
         let mid = (align(*a.rotation.quaternion()) + align(*c.rotation.quaternion())) * 0.5;
-        let turn = 2.0 * (qb - mid).norm();
-        dev[f] = Some(((b.translation.vector - mid_t).norm(), turn));
-    }
-    let mut ts: Vec<f64> = dev.iter().flatten().map(|d| d.0).collect();
-    let mut rs: Vec<f64> = dev.iter().flatten().map(|d| d.1).collect();
+        Some(((b.translation.vector - mid_t).norm(), 2.0 * (qb - mid).norm()))
+    };
     let mut out = vec![false; n];
-    if ts.len() < 8 {
+    if !wanted.iter().any(|&w| w) {
         return out;
     }
+    let every = (n / 1000).max(1);
+    let sample: Vec<(f64, f64)> = (0..n).step_by(every).filter_map(dev).collect();
+    if sample.len() < 8 {
+        return out;
+    }
+    let mut ts: Vec<f64> = sample.iter().map(|d| d.0).collect();
+    let mut rs: Vec<f64> = sample.iter().map(|d| d.1).collect();
     let scale_t = median(&mut ts).max(1e-4);
     let scale_r = median(&mut rs).max(1e-3);
-    let e = |f: usize| dev[f].map(|(t, r)| (t / scale_t).max(r / scale_r));
-    for f in 1..n.saturating_sub(1) {
+    let e = |f: usize| dev(f).map(|(t, r)| (t / scale_t).max(r / scale_r));
+    for f in (1..n.saturating_sub(1)).filter(|&f| wanted[f]) {
         let Some(here) = e(f) else { continue };
         let before = e(f - 1).unwrap_or(0.0);
-        let after = if f + 1 < n { e(f + 1).unwrap_or(0.0) } else { 0.0 };
+        let after = e(f + 1).unwrap_or(0.0);
         out[f] = here > 10.0 && here > 1.5 * before.max(after);
     }
     out
