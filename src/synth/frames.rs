@@ -563,12 +563,12 @@ impl<'a> FrameSolver<'a> {
                     let w = Vector3::new(dx[o], dx[o + 1], dx[o + 2]);
                     biggest = biggest.max(w.amax());
                     let parent = self.poses[joint.parent].rotation;
-                    st.rotations[j] = unit(&(exp_rotation(&(parent.inverse() * w)) * st.rotations[j]));
+                    st.rotations[j] = exp_rotation(&(parent.inverse() * w)) * st.rotations[j];
                 }
                 JointKind::Revolute { axis_in_parent, .. } => {
                     biggest = biggest.max(dx[o].abs());
                     st.angles[j] += dx[o];
-                    st.rotations[j] = unit(&(exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j]));
+                    st.rotations[j] = exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j];
                 }
             }
         }
@@ -578,7 +578,7 @@ impl<'a> FrameSolver<'a> {
         biggest = biggest.max(w.amax()).max(t.amax());
         st.root = Isometry3::from_parts(
             Translation3::from(st.root.translation.vector + t),
-            unit(&(exp_rotation(&w) * st.root.rotation)),
+            exp_rotation(&w) * st.root.rotation,
         );
         biggest
     }
@@ -649,6 +649,12 @@ impl<'a> FrameSolver<'a> {
             current = true;
         }
         self.trial = trial;
+        // A few products per fit drift off unit length by rounding alone; bring them back once,
+        // so that frame after frame it cannot add up.
+        for q in st.rotations.iter_mut() {
+            *q = unit(q);
+        }
+        st.root.rotation = unit(&st.root.rotation);
         // `seg_cost` and the poses hold the last linearised state, which is `st` unless the
         // loop gave up on a trial step.
         if !current {
