@@ -32,6 +32,27 @@ pub enum BvhUnits {
     Cm,
 }
 
+/// Units of a BVH capture's lengths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InputUnits {
+    M,
+    Cm,
+    Mm,
+    In,
+}
+
+impl InputUnits {
+    /// Metres per unit.
+    pub fn metres(self) -> f64 {
+        match self {
+            InputUnits::M => 1.0,
+            InputUnits::Cm => 0.01,
+            InputUnits::Mm => 0.001,
+            InputUnits::In => 0.0254,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct SolveArgs {
     /// The capture: a pose file (.json) or a BVH (.bvh).
@@ -42,6 +63,9 @@ pub struct SolveArgs {
     /// C3D only: the marker set (art-human or a marker-set file).
     #[arg(long)]
     pub markers: Option<String>,
+    /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
+    #[arg(long, value_enum)]
+    pub input_units: Option<InputUnits>,
     /// The joint tree: human, human-pelvis or a topology file [default: human for a pose
     /// file, human-pelvis for a BVH or C3D capture].
     #[arg(long)]
@@ -122,6 +146,9 @@ pub struct ConvertArgs {
     /// C3D only: the marker set (art-human or a marker-set file).
     #[arg(long)]
     pub markers: Option<String>,
+    /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
+    #[arg(long, value_enum)]
+    pub input_units: Option<InputUnits>,
 }
 
 #[derive(Debug, Args)]

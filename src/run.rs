@@ -48,7 +48,8 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         None => Default::default(),
     };
     progress(quiet, &format!("reading {}", a.input.display()));
-    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.markers.as_deref())?;
+    let units = a.input_units.map(|u| u.metres());
+    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.markers.as_deref(), units)?;
     progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
     let opts = SolveOptions { reference_frame: a.reference_frame, frames_at_joints: kind == InputKind::Bvh };
     let mut skeleton = solve(&capture, &topology, &opts)?;
@@ -141,7 +142,8 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
     };
     let capture = match InputKind::of(&a.input) {
         InputKind::Bvh => {
-            let file = crate::input::bvh::read(&a.input)?;
+            let mut file = crate::input::bvh::read(&a.input)?;
+            file.units = a.input_units.map(|u| u.metres());
             // The human-pelvis segments, and whatever else the map names.
             let mut segments = Topology::human_pelvis().segments;
             if !map.is_empty() {

@@ -116,6 +116,24 @@ fn mixamo_names_with_colons_map_and_a_map_file_overrides() {
 }
 
 #[test]
+fn units_are_guessed_and_can_be_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let input = data("mocapbank_test_mocapbank.bvh");
+    for (args, note) in
+        [(vec![], "BVH units taken as cm"), (vec!["--input-units", "in"], "BVH units taken as given (0.0254 m each")]
+    {
+        let mut a = vec!["solve", input.to_str().unwrap(), "--report", "r.json", "--quiet"];
+        a.extend(args);
+        let r = kinsynth(d, &a);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let rep: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+        let notes: Vec<&str> = rep["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+        assert!(notes.iter().any(|n| n.starts_with(note)), "{notes:?}");
+    }
+}
+
+#[test]
 fn convert_writes_a_pose_file_that_solves() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

@@ -40,6 +40,8 @@ pub struct Bvh {
     /// `frames × channels` values, row by row.
     pub motion: Vec<f64>,
     pub channels: usize,
+    /// Metres per file unit when the user says (otherwise guessed from the skeleton's size).
+    pub units: Option<f64>,
 }
 
 struct Lines<'a> {
@@ -242,7 +244,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     if let Some((n, _)) = lines.next() {
         return Err(lines.err(n, format!("more motion lines than the {frames} frames the header declares")));
     }
-    Ok(Bvh { joints, frame_time, frames, motion, channels })
+    Ok(Bvh { joints, frame_time, frames, motion, channels, units: None })
 }
 
 impl Bvh {
@@ -448,7 +450,10 @@ pub fn to_capture(
         return Err(Error::input(path, Location::default(), "the MOTION section holds no frames"));
     }
     let map = map_segments(bvh, segments, explicit, path)?;
-    let (scale, unit) = guess_units(bvh.rest_height());
+    let (scale, unit) = match bvh.units {
+        Some(s) => (s, "given"),
+        None => guess_units(bvh.rest_height()),
+    };
     let mut tracks: Vec<SegmentTrack> =
         segments.iter().map(|s| SegmentTrack { name: s.clone(), poses: Vec::with_capacity(bvh.frames) }).collect();
     for f in 0..bvh.frames {
@@ -467,7 +472,7 @@ pub fn to_capture(
             segments: tracks,
         },
         notes: vec![
-            format!("BVH units taken as {unit} (skeleton {:.3} units tall)", bvh.rest_height()),
+            format!("BVH units taken as {unit} ({scale} m each; skeleton {:.3} units tall)", bvh.rest_height()),
             format!("BVH joints: {}", mapping.join(", ")),
         ],
     })

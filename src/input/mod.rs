@@ -55,11 +55,13 @@ pub fn read_for(
     topology: &Topology,
     map: &BTreeMap<String, String>,
     markers: Option<&str>,
+    bvh_units: Option<f64>,
 ) -> Result<(Capture, Vec<String>)> {
     match InputKind::of(path) {
         InputKind::PoseFile => Ok((pose_json::read(path)?, Vec::new())),
         InputKind::Bvh => {
-            let file = bvh::read(path)?;
+            let mut file = bvh::read(path)?;
+            file.units = bvh_units;
             let c = bvh::to_capture(path, &file, &topology.segments, map)?;
             Ok((c.capture, c.notes))
         }
@@ -79,5 +81,5 @@ pub fn read_for(
 /// Reads any supported capture file, chosen by its extension, for its default topology.
 pub fn read_capture(path: &Path) -> Result<Capture> {
     let topo = Topology::from_arg(InputKind::of(path).default_topology())?;
-    read_for(path, &topo, &BTreeMap::new(), Some("art-human")).map(|(c, _)| c)
+    read_for(path, &topo, &BTreeMap::new(), Some("art-human"), None).map(|(c, _)| c)
 }
