@@ -53,10 +53,9 @@ impl InputUnits {
     }
 }
 
+/// How to read a BVH or C3D capture.
 #[derive(Debug, Args)]
-pub struct SolveArgs {
-    /// The capture: a pose file (.json) or a BVH (.bvh).
-    pub input: PathBuf,
+pub struct CaptureArgs {
     /// A JSON object {"segment": "BVH joint"} for joints the built-in names do not cover.
     #[arg(long)]
     pub map: Option<PathBuf>,
@@ -66,6 +65,14 @@ pub struct SolveArgs {
     /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
     #[arg(long, value_enum)]
     pub input_units: Option<InputUnits>,
+}
+
+#[derive(Debug, Args)]
+pub struct SolveArgs {
+    /// The capture: a pose file (.json) or a BVH (.bvh).
+    pub input: PathBuf,
+    #[command(flatten)]
+    pub capture: CaptureArgs,
     /// The joint tree: human, human-pelvis or a topology file [default: human for a pose
     /// file, human-pelvis for a BVH or C3D capture].
     #[arg(long)]
@@ -140,15 +147,8 @@ pub struct ConvertArgs {
     /// Write the pose file here.
     #[arg(long)]
     pub out: PathBuf,
-    /// A JSON object {"segment": "BVH joint"} for joints the built-in names do not cover.
-    #[arg(long)]
-    pub map: Option<PathBuf>,
-    /// C3D only: the marker set (art-human or a marker-set file).
-    #[arg(long)]
-    pub markers: Option<String>,
-    /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
-    #[arg(long, value_enum)]
-    pub input_units: Option<InputUnits>,
+    #[command(flatten)]
+    pub capture: CaptureArgs,
 }
 
 #[derive(Debug, Args)]

@@ -43,13 +43,13 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     }
     let kind = InputKind::of(&a.input);
     let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
-    let map = match &a.map {
+    let map = match &a.capture.map {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
     };
     progress(quiet, &format!("reading {}", a.input.display()));
-    let units = a.input_units.map(|u| u.metres());
-    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.markers.as_deref(), units)?;
+    let units = a.capture.input_units.map(|u| u.metres());
+    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.capture.markers.as_deref(), units)?;
     progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
     let opts = SolveOptions { reference_frame: a.reference_frame, frames_at_joints: kind == InputKind::Bvh };
     let mut skeleton = solve(&capture, &topology, &opts)?;
@@ -136,14 +136,14 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
 }
 
 fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
-    let map = match &a.map {
+    let map = match &a.capture.map {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
     };
     let capture = match InputKind::of(&a.input) {
         InputKind::Bvh => {
             let mut file = crate::input::bvh::read(&a.input)?;
-            file.units = a.input_units.map(|u| u.metres());
+            file.units = a.capture.input_units.map(|u| u.metres());
             // The human-pelvis segments, and whatever else the map names.
             let mut segments = Topology::human_pelvis().segments;
             if !map.is_empty() {
@@ -163,7 +163,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
             c.capture
         }
         InputKind::C3d => {
-            let Some(set) = &a.markers else {
+            let Some(set) = &a.capture.markers else {
                 return Err(Error::Usage(format!(
                     "{}: a C3D capture needs --markers art-human or a marker-set file",
                     a.input.display()

@@ -507,10 +507,10 @@ pub fn fit_revolute(
             break;
         }
     }
-    // Does the motion fix the point along the axis? Only if it turns about other axes by more
-    // than the noise explains, and the system then pins the point to within 2 mm.
+    // Does the motion fix the point along the axis? If it turns about other axes by more than
+    // the noise explains and the ball-joint system then pins the point to within 2 mm, or that
+    // system pins it to within 0.5 mm however little it turns (a noise-free capture).
     let r = point_residuals(s, &u, &v);
-    let var_res = weighted_var(&r, &w, 5.0);
     let inlier_off: Vec<f64> = off_axis.iter().zip(&w).filter(|(_, wf)| **wf > 0.0).map(|(o, _)| *o).collect();
     let off_rms = (inlier_off.iter().map(|o| o * o).sum::<f64>() / inlier_off.len().max(1) as f64).sqrt();
     let noise_off = (2.0 * (noise_p.rotation_rad.powi(2) + noise_c.rotation_rad.powi(2))).sqrt();
@@ -527,7 +527,6 @@ pub fn fit_revolute(
         let curvature = nvec.dot(&(normal * nvec)) / 2.0;
         if curvature > 1e-6 * normal.trace() / 6.0 { (var_full / curvature).sqrt() } else { f64::INFINITY }
     });
-    let _ = var_res;
     let turns_off_axis = excess_off > 1f64.to_radians() || off_rms > 3f64.to_radians();
     let determines_centre = (turns_off_axis && along_sigma < 0.002) || along_sigma < 0.0005;
     if determines_centre {
