@@ -51,7 +51,8 @@ pub struct JointFit {
     /// Joint point in the child's frame.
     pub v: Vector3<f64>,
     pub residual_rms_m: f64,
-    /// Frames (capture indices) whose sample the robust fit rejected.
+    /// Frames (capture indices) whose sample is a glitch by this fit: left empty by the
+    /// fitting functions and filled by [`JointFit::outliers_in`] over every frame.
     pub outlier_frames: Vec<usize>,
     /// The robust scales of the final fit: of the point residual (metres) and, for a revolute
     /// joint, of the axis residual (radians).
@@ -267,10 +268,6 @@ fn rotation_range_deg(s: &JointSamples, w: &[f64]) -> f64 {
     range.to_degrees()
 }
 
-fn outliers(s: &JointSamples, w: &[f64]) -> Vec<usize> {
-    s.frames.iter().zip(w).filter(|(_, wf)| **wf == 0.0).map(|(f, _)| *f).collect()
-}
-
 /// Mean child-frame translation: where a joint that never moved is put (the child's origin).
 fn still_joint(s: &JointSamples, w: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
     let (mut sum, mut n) = (Vector3::zeros(), 0.0);
@@ -336,7 +333,7 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
     JointFit {
         kind: JointKind::Spherical,
         residual_rms_m: rms(&r, &w),
-        outlier_frames: outliers(s, &w),
+        outlier_frames: Vec::new(),
         scales: (pos_sigma, None),
         fixed: false,
         point_from_motion: range >= STILL_DEG,
@@ -578,7 +575,7 @@ pub fn fit_revolute(
     JointFit {
         kind,
         residual_rms_m: rms(&r, &w),
-        outlier_frames: outliers(s, &w),
+        outlier_frames: Vec::new(),
         scales: (pos_sigma, Some(axis_sigma)),
         fixed: false,
         point_from_motion,

@@ -150,7 +150,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             ));
         }
         let child_name = &topo.segments[tj.child];
-        let fit = match tj.kind {
+        let mut fit = match tj.kind {
             JointType::Spherical => {
                 joint::fit_spherical(&tj.name, child_name, samples, noise[tj.parent], noise[tj.child])
             }
@@ -167,7 +167,6 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
                 )
             }
         };
-        let mut fit = fit;
         fit.outlier_frames = fit.outliers_in(&all);
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
