@@ -6,15 +6,18 @@
 //! and down the chain; fitting the whole tree weights every segment by its own noise, so a
 //! joint point is pinned by both of its segments and by everything beyond them.
 //!
-//! The normal matrix of this fit is sparse in a known way: two variables couple only when
-//! one joint is an ancestor of the other. Ordering the variables leaves first (root last)
-//! makes its Cholesky factor keep exactly that pattern, so the factorisation only visits
-//! ancestor pairs.
+//! The normal matrix of this fit has the structure of the tree: each segment's pose moves
+//! with the twists of the joints on its path. Eliminating the joints from the leaves inwards
+//! (the articulated-body recursion of robot dynamics) leaves a 6×6 matrix per segment and
+//! one per joint degree of freedom, so a step costs a fixed amount per joint, with no
+//! matrix over all the variables.
 
 use super::noise::Noise;
 use crate::skeleton::JointKind;
 use crate::topology::Topology;
-use nalgebra::{Isometry3, Matrix6, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Cholesky, Isometry3, Matrix3, Matrix6, Matrix6x3, Point3, Translation3, U6, Unit, UnitQuaternion, Vector3, Vector6,
+};
 
 /// The solved geometry of one joint as the frame solver needs it.
 #[derive(Debug, Clone)]
@@ -26,11 +29,30 @@ pub struct JointGeometry {
 
 /// The state of one frame: the root pose and each joint's relative rotation (and, for a
 /// revolute joint, its angle).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct FrameState {
     pub root: Isometry3<f64>,
     pub rotations: Vec<UnitQuaternion<f64>>,
     pub angles: Vec<f64>,
+}
+
+impl Clone for FrameState {
+    fn clone(&self) -> Self {
+        FrameState { root: self.root, rotations: self.rotations.clone(), angles: self.angles.clone() }
+    }
+
+    /// Reuses the vectors' storage: the fit copies states every step.
+    fn clone_from(&mut self, other: &Self) {
+        self.root = other.root;
+        self.rotations.clone_from(&other.rotations);
+        self.angles.clone_from(&other.angles);
+    }
+}
+
+impl FrameState {
+    fn empty() -> FrameState {
+        FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() }
+    }
 }
 
 /// Per-frame results over the whole capture.
@@ -48,15 +70,13 @@ pub struct Motion {
     pub errors: Vec<(f64, f64)>,
 }
 
-/// Which variables a segment's pose depends on, and the variable layout of the fit.
+/// The variable layout of the fit and which segments each joint moves.
 struct Layout {
     /// Offset of each joint's first variable.
     offset: Vec<usize>,
     /// Offset of the root's six variables (last).
     root_offset: usize,
     n: usize,
-    /// For each variable, the later variables it couples with (same joint, ancestors, root).
-    couples: Vec<Vec<usize>>,
     /// For each segment, the joints from the root to it.
     paths: Vec<Vec<usize>>,
     /// For each joint, the segments at or beyond its child.
@@ -82,96 +102,32 @@ impl Layout {
         let root_offset = k;
         let n = k + 6;
         let paths: Vec<Vec<usize>> = (0..topo.segments.len()).map(|s| topo.path_to(s)).collect();
-        let mut couples = vec![Vec::new(); n];
-        for j in 0..nj {
-            let path = &paths[topo.joints[j].child];
-            let d = dof(&geom[j].kind);
-            for a in 0..d {
-                let i = offset[j] + a;
-                let mut c: Vec<usize> = (a + 1..d).map(|b| offset[j] + b).collect();
-                for &anc in path.iter().filter(|&&x| x != j) {
-                    c.extend((0..dof(&geom[anc].kind)).map(|b| offset[anc] + b));
-                }
-                c.extend(root_offset..n);
-                c.sort_unstable();
-                couples[i] = c;
-            }
-        }
-        for a in 0..6 {
-            couples[root_offset + a] = (root_offset + a + 1..n).collect();
-        }
         let subtree = (0..nj)
             .map(|j| (0..topo.segments.len()).filter(|&s| paths[s].contains(&j)).collect::<Vec<usize>>())
             .collect();
-        Layout { offset, root_offset, n, couples, paths, subtree }
+        Layout { offset, root_offset, n, paths, subtree }
     }
 }
 
-/// The elimination plan of the sparse Cholesky factorisation: for each column j, the flat
-/// indices of the entries below the diagonal (`couples[j]`, row-major n×n) and of every entry
-/// its elimination updates, with the two column entries whose product it subtracts.
-struct CholeskyPlan {
-    below: Vec<Vec<u32>>,
-    updates: Vec<Vec<(u32, u8, u8)>>,
+/// One joint's part of the factored normal matrix: its twists `S` (6×d), `U = A S` with A
+/// the articulated matrix of its child's subtree, and `D⁻¹` with `D = Sᵀ A S` plus prior
+/// and damping (d×d). A spherical joint's S is `[I; [c]×]`, known from its centre c; a
+/// revolute joint's is one twist, and only the first column of U and entry of D⁻¹ count.
+#[derive(Clone, Copy)]
+struct JointFactor {
+    revolute: bool,
+    center: Vector3<f64>,
+    twist: Vector6<f64>,
+    u: Matrix6x3<f64>,
+    d_inv: Matrix3<f64>,
 }
 
-impl CholeskyPlan {
-    fn new(n: usize, couples: &[Vec<usize>]) -> CholeskyPlan {
-        let below = (0..n).map(|j| couples[j].iter().map(|&i| (i * n + j) as u32).collect()).collect();
-        let updates = (0..n)
-            .map(|j| {
-                let cj = &couples[j];
-                let mut u = Vec::with_capacity(cj.len() * (cj.len() + 1) / 2);
-                for (ai, &a) in cj.iter().enumerate() {
-                    for (bi, &b) in cj[..=ai].iter().enumerate() {
-                        u.push(((a * n + b) as u32, ai as u8, bi as u8));
-                    }
-                }
-                u
-            })
-            .collect();
-        CholeskyPlan { below, updates }
-    }
-
-    /// Factors in place the symmetric positive (semi)definite `h` (row-major n×n, lower
-    /// triangle used) into its Cholesky factor L; `inv_diag` gets L's reciprocal diagonal.
-    fn factor(&self, h: &mut [f64], inv_diag: &mut [f64], n: usize) {
-        let mut col = [0.0f64; 256];
-        for j in 0..n {
-            let d = h[j * n + j];
-            let l = if d > 1e-12 { d } else { 1e-12 }.sqrt();
-            h[j * n + j] = l;
-            let inv = 1.0 / l;
-            inv_diag[j] = inv;
-            for (k, &i) in self.below[j].iter().enumerate() {
-                let v = h[i as usize] * inv;
-                h[i as usize] = v;
-                col[k] = v;
-            }
-            for &(t, a, b) in &self.updates[j] {
-                h[t as usize] -= col[a as usize] * col[b as usize];
-            }
-        }
-    }
-
-    /// Solves `L Lᵀ x = b` in place with the factor from [`CholeskyPlan::factor`]; `rows[j]`
-    /// are the rows below the diagonal in column j.
-    fn solve(&self, l: &[f64], inv_diag: &[f64], rows: &[Vec<usize>], b: &mut [f64]) {
-        for j in 0..b.len() {
-            let y = b[j] * inv_diag[j];
-            b[j] = y;
-            for (&i, &k) in rows[j].iter().zip(&self.below[j]) {
-                b[i] -= l[k as usize] * y;
-            }
-        }
-        for j in (0..b.len()).rev() {
-            let mut x = b[j];
-            for (&i, &k) in rows[j].iter().zip(&self.below[j]) {
-                x -= l[k as usize] * b[i];
-            }
-            b[j] = x * inv_diag[j];
-        }
-    }
+/// A joint's parent and child segment and the offset of its variables.
+#[derive(Clone, Copy)]
+struct Link {
+    parent: usize,
+    child: usize,
+    offset: usize,
 }
 
 /// The frame solver for one topology and joint geometry.
@@ -181,25 +137,50 @@ pub struct FrameSolver<'a> {
     layout: Layout,
     /// Per segment: 1/σ_rotation and 1/σ_translation.
     inv_sigma: Vec<(f64, f64)>,
-    h: Vec<f64>,
+    /// Per joint: the cosine of half the angle within which a prediction from the frames
+    /// before counts as agreeing with the measured relative rotation; the same for the root,
+    /// and the root's distance.
+    joint_close: Vec<f64>,
+    root_close: f64,
+    root_near: f64,
+    /// The gradient over the layout's variables.
     g: Vec<f64>,
     poses: Vec<Isometry3<f64>>,
     seg_cost: Vec<f64>,
     seg_err: Vec<(f64, f64)>,
-    plan: CholeskyPlan,
-    inv_diag: Vec<f64>,
+    /// Per segment: the weighted residual (rotation, translation) at the last linearisation.
+    resid: Vec<Vector6<f64>>,
     dx: Vec<f64>,
     trial: FrameState,
     /// The state the prior of left-out segments pulls towards (the previous frame's).
     prior: FrameState,
     prior_sigma: f64,
-    /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: their sums over the joint's subtree.
+    /// Per joint: the weight of its prior (zero when its child is used).
+    prior_w: Vec<f64>,
+    /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: the sum of `P_sᵀ ρ_s` over the
+    /// joint's subtree; over all segments.
     phi: Vec<Vector6<f64>>,
     inertia: Vec<Matrix6<f64>>,
     acc_phi: Vec<Vector6<f64>>,
-    acc_inertia: Vec<Matrix6<f64>>,
-    /// Per variable, its world twist.
+    phi_all: Vector6<f64>,
+    /// Per variable, its world twist; per joint, its centre in the world.
     twist: Vec<Vector6<f64>>,
+    center: Vec<Vector3<f64>>,
+    /// The factored normal matrix: per segment its articulated matrix (the subtree's
+    /// `P_sᵀ P_s` with the joints beyond eliminated), per joint its factor, the root's
+    /// Cholesky factor and the root position it was built at.
+    art: Vec<Matrix6<f64>>,
+    factors: Vec<JointFactor>,
+    links: Vec<Link>,
+    root_factor: Option<Cholesky<f64, U6>>,
+    root_at: Vector3<f64>,
+    /// The root position of the last linearisation.
+    root_t: Vector3<f64>,
+    /// Per segment, the twist of the last step and the backward pass's bias.
+    vel: Vec<Vector6<f64>>,
+    bias: Vec<Vector6<f64>>,
+    /// Per joint, `D⁻¹ (Sᵀ bias + g)` of the last step.
+    y: Vec<Vector3<f64>>,
 }
 
 /// The spread of the pull towards the previous frame on joints whose child is left out.
@@ -248,48 +229,71 @@ pub fn exp_rotation(w: &Vector3<f64>) -> UnitQuaternion<f64> {
     }
 }
 
-/// `J_l⁻¹(r)` of SO(3): maps a left perturbation of a rotation to the change of its log.
-fn inverse_left_jacobian(r: &Vector3<f64>) -> nalgebra::Matrix3<f64> {
-    let th2 = r.norm_squared();
-    let k = r.cross_matrix();
-    let c = if th2 < 0.01 {
-        // Series of 1/θ² − (1 + cos θ)/(2θ sin θ); the next term is below 1e-9 here.
-        1.0 / 12.0 + th2 / 720.0 + th2 * th2 / 30240.0
-    } else {
-        let th = th2.sqrt();
-        1.0 / th2 - (1.0 + th.cos()) / (2.0 * th * th.sin())
-    };
-    nalgebra::Matrix3::identity() - 0.5 * k + c * k * k
-}
-
 impl<'a> FrameSolver<'a> {
     pub fn new(topo: &'a Topology, geom: &'a [JointGeometry], noise: &[Noise]) -> Self {
         let layout = Layout::new(topo, geom);
-        let plan = CholeskyPlan::new(layout.n, &layout.couples);
         let n = layout.n;
-        let inv_sigma = noise.iter().map(|nz| (1.0 / nz.rotation_rad, 1.0 / nz.translation_m)).collect();
+        let (ns, nj) = (topo.segments.len(), topo.joints.len());
+        let inv_sigma: Vec<(f64, f64)> =
+            noise.iter().map(|nz| (1.0 / nz.rotation_rad, 1.0 / nz.translation_m)).collect();
+        // Five times the noise of the relative rotation (1° at least); see `initial_state_with`.
+        let tolerance = |spread: f64| (5.0 * 3f64.sqrt() * spread).max(1f64.to_radians());
+        let joint_close = topo
+            .joints
+            .iter()
+            .map(|jt| (0.5 * tolerance(noise[jt.parent].rotation_rad.hypot(noise[jt.child].rotation_rad))).cos())
+            .collect();
+        let root_close = (0.5 * tolerance(noise[0].rotation_rad)).cos();
+        let root_near = (5.0 * 3f64.sqrt() * noise[0].translation_m).max(0.01);
+        let factors = geom
+            .iter()
+            .map(|g| JointFactor {
+                revolute: matches!(g.kind, JointKind::Revolute { .. }),
+                center: Vector3::zeros(),
+                twist: Vector6::zeros(),
+                u: Matrix6x3::zeros(),
+                d_inv: Matrix3::zeros(),
+            })
+            .collect();
+        let links = topo
+            .joints
+            .iter()
+            .zip(&layout.offset)
+            .map(|(jt, &offset)| Link { parent: jt.parent, child: jt.child, offset })
+            .collect();
         FrameSolver {
             topo,
             geom,
             layout,
             inv_sigma,
-            h: vec![0.0; n * n],
+            joint_close,
+            root_close,
+            root_near,
             g: vec![0.0; n],
-            poses: vec![Isometry3::identity(); topo.segments.len()],
-            seg_cost: vec![0.0; topo.segments.len()],
-            seg_err: vec![(0.0, 0.0); topo.segments.len()],
-            plan,
-            inv_diag: vec![0.0; n],
+            poses: vec![Isometry3::identity(); ns],
+            seg_cost: vec![0.0; ns],
+            seg_err: vec![(0.0, 0.0); ns],
+            resid: vec![Vector6::zeros(); ns],
             dx: vec![0.0; n],
-            phi: vec![Vector6::zeros(); topo.segments.len()],
-            inertia: vec![Matrix6::zeros(); topo.segments.len()],
-            acc_phi: vec![Vector6::zeros(); topo.joints.len()],
-            acc_inertia: vec![Matrix6::zeros(); topo.joints.len()],
-            twist: vec![Vector6::zeros(); n],
-
-            trial: FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() },
-            prior: FrameState { root: Isometry3::identity(), rotations: Vec::new(), angles: Vec::new() },
+            trial: FrameState::empty(),
+            prior: FrameState::empty(),
             prior_sigma: PRIOR_SIGMA_RAD,
+            prior_w: vec![0.0; nj],
+            phi: vec![Vector6::zeros(); ns],
+            inertia: vec![Matrix6::zeros(); ns],
+            acc_phi: vec![Vector6::zeros(); nj],
+            phi_all: Vector6::zeros(),
+            twist: vec![Vector6::zeros(); n],
+            center: vec![Vector3::zeros(); nj],
+            art: vec![Matrix6::zeros(); ns],
+            factors,
+            links,
+            root_factor: None,
+            root_at: Vector3::zeros(),
+            root_t: Vector3::zeros(),
+            vel: vec![Vector6::zeros(); ns],
+            bias: vec![Vector6::zeros(); ns],
+            y: vec![Vector3::zeros(); nj],
         }
     }
 
@@ -306,71 +310,69 @@ impl<'a> FrameSolver<'a> {
         }
     }
 
-    /// Weighted squared residual of every used segment (`None` for unused ones).
-    fn residual(&self, s: usize, m: &Isometry3<f64>) -> ([f64; 6], f64) {
+    /// The weighted residual of segment s against its measured pose `m`: rotation (the log
+    /// of model times measured⁻¹), then translation.
+    fn residual(&self, s: usize, m: &Isometry3<f64>) -> Vector6<f64> {
         let p = &self.poses[s];
         let (wr, wt) = self.inv_sigma[s];
         let rr = log_rotation(&(p.rotation * m.rotation.inverse())) * wr;
         let rt = (p.translation.vector - m.translation.vector) * wt;
-        let r = [rr.x, rr.y, rr.z, rt.x, rt.y, rt.z];
-        (r, r.iter().map(|x| x * x).sum())
+        Vector6::new(rr.x, rr.y, rr.z, rt.x, rt.y, rt.z)
     }
 
-    /// Stores segment s's weighted squared residual and its position (m) and orientation
-    /// (rad) errors; zero for an unused segment.
+    /// Stores segment s's residual at the current poses; zero for an unused segment.
     fn record(&mut self, s: usize, meas: &[Option<Isometry3<f64>>], used: &[bool]) {
-        let (c, e) = match (&meas[s], used[s]) {
-            (Some(m), true) => {
-                let (r, e2) = self.residual(s, m);
-                let (wr, wt) = self.inv_sigma[s];
-                let rot = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / wr;
-                let pos = (r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() / wt;
-                (e2, (pos, rot))
-            }
-            _ => (0.0, (0.0, 0.0)),
+        self.resid[s] = match (&meas[s], used[s]) {
+            (Some(m), true) => self.residual(s, m),
+            _ => Vector6::zeros(),
         };
-        self.seg_cost[s] = c;
-        self.seg_err[s] = e;
+    }
+
+    /// Each segment's weighted squared residual and its position (m) and orientation (rad)
+    /// errors, from the stored residuals.
+    fn settle(&mut self) {
+        for (s, r) in self.resid.iter().enumerate() {
+            let (wr, wt) = self.inv_sigma[s];
+            let (rot, pos) = (r.fixed_rows::<3>(0).norm_squared(), r.fixed_rows::<3>(3).norm_squared());
+            self.seg_cost[s] = rot + pos;
+            self.seg_err[s] = (pos.sqrt() / wt, rot.sqrt() / wr);
+        }
     }
 
     /// Linearises the fit at the current poses (`forward` done): fills the gradient and, with
-    /// `hessian`, the normal matrix; stores each used segment's weighted squared residual and
-    /// returns the cost.
+    /// `hessian`, each segment's `P_sᵀ P_s` for [`factor`](Self::factor); stores each used
+    /// segment's residual and weighted squared residual and returns the cost.
     ///
     /// In spatial-vector form a joint degree of freedom is a world twist ξ = (ω, c × ω), and
-    /// its Jacobian column for segment s is `P_s ξ` with `P_s` depending on s alone. So the
-    /// gradient entry is `ξᵀ Σ_s P_sᵀ ρ_s` and the normal-matrix entry of two coupled
-    /// variables is `ξ_aᵀ (Σ_s P_sᵀ P_s) ξ_b`, both sums over the subtree of the deeper joint:
-    /// accumulated once from the leaves up instead of once per segment and column pair.
+    /// a segment's pose moves with the twist `V_s`, the sum of the twists on its path; its
+    /// residual changes by `P_s V_s` with `P_s` depending on s alone. So the gradient entry of
+    /// a variable is `ξᵀ Σ_s P_sᵀ ρ_s`, summed over the segments it moves: accumulated once
+    /// from the leaves up instead of once per segment and variable.
     fn linearize(&mut self, st: &FrameState, meas: &[Option<Isometry3<f64>>], used: &[bool], hessian: bool) -> f64 {
         let ns = meas.len();
         let mut cost = 0.0;
         // Per segment: φ_s = P_sᵀ ρ_s and M_s = P_sᵀ P_s.
         for s in 0..ns {
-            self.seg_cost[s] = 0.0;
-            self.seg_err[s] = (0.0, 0.0);
-            self.phi[s] = Vector6::zeros();
-            if hessian {
-                self.inertia[s] = Matrix6::zeros();
-            }
             if !used[s] {
+                self.phi[s] = Vector6::zeros();
+                self.resid[s] = Vector6::zeros();
+                if hessian {
+                    self.inertia[s] = Matrix6::zeros();
+                }
                 continue;
             }
             let m = meas[s].as_ref().unwrap();
-            let (r, e2) = self.residual(s, m);
-            self.seg_cost[s] = e2;
-            cost += e2;
+            let r = self.residual(s, m);
+            self.resid[s] = r;
+            cost += r.norm_squared();
             let (wr, wt) = self.inv_sigma[s];
-            self.seg_err[s] = (
-                (r[3] * r[3] + r[4] * r[4] + r[5] * r[5]).sqrt() / wt,
-                (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt() / wr,
-            );
-            let r_rot = Vector3::new(r[0], r[1], r[2]);
-            let r_pos = Vector3::new(r[3], r[4], r[5]);
-            // d log(exp(δ)·R) = J_l⁻¹(r)·δ: the exact derivative keeps the minimum exact.
-            let a = inverse_left_jacobian(&(r_rot / wr)) * wr;
+            let r_rot = r.fixed_rows::<3>(0);
+            let r_pos = r.fixed_rows::<3>(3);
+            // The rotation residual is wr·θ with θ = log(exp(δ)·R); dθ = J_l⁻¹(θ)·δ, and
+            // J_l⁻¹(θ)ᵀ θ = θ (θ lies on its own axis), so the exact gradient of ½|wr·θ|²
+            // is wr·(wr·θ) with no Jacobian: the minimum it finds is exact.
             let p = self.poses[s].translation.vector;
-            let tau = a.transpose() * r_rot + wt * p.cross(&r_pos);
+            let tau = wr * r_rot + wt * p.cross(&r_pos);
             let force = wt * r_pos;
             self.phi[s] = Vector6::new(tau.x, tau.y, tau.z, force.x, force.y, force.z);
             if hessian {
@@ -379,20 +381,18 @@ impl<'a> FrameSolver<'a> {
                 // PᵀP = [wr² I + wt² (|p|² I − p pᵀ), wt² [p]×; wt² [p]×ᵀ, wt² I].
                 let (wr2, wt2) = (wr * wr, wt * wt);
                 let d = wr2 + wt2 * p.norm_squared();
-                let pp = p * p.transpose();
-                let px = p.cross_matrix() * wt2;
-                self.inertia[s] = Matrix6::from_fn(|i, k| match (i < 3, k < 3) {
-                    (true, true) => (if i == k { d } else { 0.0 }) - wt2 * pp[(i, k)],
-                    (true, false) => px[(i, k - 3)],
-                    (false, true) => px[(k, i - 3)],
-                    (false, false) => {
-                        if i == k {
-                            wt2
-                        } else {
-                            0.0
-                        }
-                    }
-                });
+                let q = p * wt2;
+                let (x, y, z) = (p.x, p.y, p.z);
+                #[rustfmt::skip]
+                let m = Matrix6::new(
+                    d - q.x * x, -q.x * y, -q.x * z, 0.0, -q.z, q.y,
+                    -q.y * x, d - q.y * y, -q.y * z, q.z, 0.0, -q.x,
+                    -q.z * x, -q.z * y, d - q.z * z, -q.y, q.x, 0.0,
+                    0.0, q.z, -q.y, wt2, 0.0, 0.0,
+                    -q.z, 0.0, q.x, 0.0, wt2, 0.0,
+                    q.y, -q.x, 0.0, 0.0, 0.0, wt2,
+                );
+                self.inertia[s] = m;
             }
         }
         // Subtree sums, leaves first; the root segment's sum covers everything.
@@ -403,24 +403,15 @@ impl<'a> FrameSolver<'a> {
                 phi += self.acc_phi[k];
             }
             self.acc_phi[j] = phi;
-            if hessian {
-                let mut mm = self.inertia[c];
-                for &k in &self.topo.child_joints[c] {
-                    mm += self.acc_inertia[k];
-                }
-                self.acc_inertia[j] = mm;
-            }
         }
         let mut phi_all = self.phi[0];
-        let mut m_all = self.inertia[0];
         for &k in &self.topo.child_joints[0] {
             phi_all += self.acc_phi[k];
-            if hessian {
-                m_all += self.acc_inertia[k];
-            }
         }
+        self.phi_all = phi_all;
         // Twists of every degree of freedom, in the layout's order.
         let root_t = st.root.translation.vector;
+        self.root_t = root_t;
         for k in 0..3 {
             let e = Vector3::ith(k, 1.0);
             let v = root_t.cross(&e);
@@ -430,6 +421,7 @@ impl<'a> FrameSolver<'a> {
         for (j, joint) in self.topo.joints.iter().enumerate() {
             let parent = &self.poses[joint.parent];
             let c = (parent * Point3::from(self.geom[j].u)).coords;
+            self.center[j] = c;
             let o = self.layout.offset[j];
             match &self.geom[j].kind {
                 JointKind::Spherical => {
@@ -456,57 +448,19 @@ impl<'a> FrameSolver<'a> {
             let i = self.layout.root_offset + d;
             self.g[i] = self.twist[i].dot(&phi_all);
         }
-        if hessian {
-            // Joint b against itself and every variable after it that it couples with (its
-            // own later dofs, its ancestors', the root's): every entry of the pattern, which
-            // is all the factorisation reads, so nothing needs clearing first.
-            // A rotation about a world axis e_k through c has ξ = (e_k, c × e_k), so M·ξ is
-            // M's column k plus M's right half times c × e_k; a translation's is a column.
-            let unit_rotation = |m: &Matrix6<f64>, k: usize, xi: &Vector6<f64>| -> Vector6<f64> {
-                m.column(k) + m.fixed_columns::<3>(3) * xi.fixed_rows::<3>(3)
-            };
-            for (j, geom) in self.geom.iter().enumerate() {
-                let o = self.layout.offset[j];
-                let m = self.acc_inertia[j];
-                match geom.kind {
-                    JointKind::Spherical => {
-                        for d in 0..3 {
-                            let y = unit_rotation(&m, d, &self.twist[o + d]);
-                            self.fill_column(o + d, &y);
-                        }
-                    }
-                    JointKind::Revolute { .. } => {
-                        let y = m * self.twist[o];
-                        self.fill_column(o, &y);
-                    }
-                }
-            }
-            for d in 0..6 {
-                let b = self.layout.root_offset + d;
-                let y = if d >= 3 { m_all.column(d).into_owned() } else { unit_rotation(&m_all, d, &self.twist[b]) };
-                self.fill_column(b, &y);
-            }
-        }
         cost + self.add_prior(st, used, hessian)
-    }
-
-    /// Column b of the normal matrix: `ξ_aᵀ y` for b itself and every variable it couples with.
-    fn fill_column(&mut self, b: usize, y: &Vector6<f64>) {
-        let n = self.layout.n;
-        self.h[b * n + b] = self.twist[b].dot(y);
-        for &a in &self.layout.couples[b] {
-            self.h[a * n + b] = self.twist[a].dot(y);
-        }
     }
 
     /// A joint whose child segment is left out of this frame is pinned only by what lies
     /// beyond it, which can be next to nothing (a straight knee seen from the foot alone); a
     /// weak pull towards the previous frame keeps it where the motion was.
     fn add_prior(&mut self, st: &FrameState, used: &[bool], hessian: bool) -> f64 {
-        let n = self.layout.n;
         let w = self.prior_sigma.powi(-2);
         let mut cost = 0.0;
         for (j, joint) in self.topo.joints.iter().enumerate() {
+            if hessian {
+                self.prior_w[j] = if used[joint.child] { 0.0 } else { w };
+            }
             if used[joint.child] {
                 continue;
             }
@@ -518,39 +472,153 @@ impl<'a> FrameSolver<'a> {
                     cost += w * r.norm_squared();
                     for k in 0..3 {
                         self.g[o + k] += w * r[k];
-                        if hessian {
-                            self.h[(o + k) * n + o + k] += w;
-                        }
                     }
                 }
                 JointKind::Revolute { .. } => {
                     let r = st.angles[j] - self.prior.angles[j];
                     cost += w * r * r;
                     self.g[o] += w * r;
-                    if hessian {
-                        self.h[o * n + o] += w;
-                    }
                 }
             }
         }
         cost
     }
 
-    /// Damps and factors the normal matrix filled by `linearize`.
+    /// Factors the normal matrix of the last `linearize` with `hessian`, its joint
+    /// diagonals and the root's scaled by `1 + damping`.
+    ///
+    /// Leaves first, each joint's variables are eliminated against the articulated matrix A
+    /// of its child's subtree: with twists S, `U = A S` and `D = Sᵀ A S`, the parent's
+    /// articulated matrix gains `A − U D⁻¹ Uᵀ`. What is left at the root is a 6×6 matrix
+    /// over the root's twist. This is the Cholesky factorisation of the whole normal matrix
+    /// in tree order, done in 6-vector blocks.
     fn factor(&mut self, damping: f64) {
-        let n = self.layout.n;
-        for i in 0..n {
-            self.h[i * n + i] *= 1.0 + damping;
+        let scale = 1.0 + damping;
+        self.art.copy_from_slice(&self.inertia);
+        for j in (0..self.links.len()).rev() {
+            let Link { parent, child, offset } = self.links[j];
+            let a = self.art[child];
+            let f = &mut self.factors[j];
+            let prior = self.prior_w[j];
+            let mut reduced = a;
+            if f.revolute {
+                let s = self.twist[offset];
+                let u = a * s;
+                let d = (s.dot(&u) + prior) * scale;
+                let d_inv = if d > 0.0 { 1.0 / d } else { 0.0 };
+                f.twist = s;
+                f.u.set_column(0, &u);
+                f.d_inv[(0, 0)] = d_inv;
+                reduced.ger(-d_inv, &u, &u, 1.0);
+            } else {
+                // S = [I; [c]×]: U = A's left half plus its right half times [c]×.
+                let c = self.center[j];
+                let cx = c.cross_matrix();
+                f.center = c;
+                f.u = a.fixed_columns::<3>(0) + a.fixed_columns::<3>(3) * cx;
+                let mut d: Matrix3<f64> = f.u.fixed_rows::<3>(0) - cx * f.u.fixed_rows::<3>(3);
+                for i in 0..3 {
+                    d[(i, i)] = (d[(i, i)] + prior) * scale;
+                }
+                // D is positive definite: its child is used, or the prior holds it.
+                f.d_inv = d.try_inverse().unwrap_or_else(Matrix3::zeros);
+                let k = f.u * f.d_inv;
+                for i in 0..3 {
+                    reduced.ger(-1.0, &k.column(i), &f.u.column(i), 1.0);
+                }
+            }
+            self.art[parent] += reduced;
         }
-        self.plan.factor(&mut self.h, &mut self.inv_diag, n);
+        let mut a0 = self.art[0];
+        for i in 0..6 {
+            // A root seen through few segments can leave directions unpinned; the tiny ridge
+            // keeps the factor finite there (the gradient has no component along them).
+            a0[(i, i)] = a0[(i, i)] * scale + 1e-12;
+        }
+        self.root_factor = Cholesky::new(a0).or_else(|| Cholesky::new_with_substitute(a0, 1e-12));
+        self.root_at = self.root_t;
     }
 
-    /// The Gauss-Newton step for the current gradient and factored normal matrix.
+    /// The Gauss-Newton step for the current gradient and factored normal matrix, into `dx`;
+    /// each segment's twist under it into `vel`.
+    ///
+    /// Backwards, each joint's share of the gradient is passed to its parent as a bias; at
+    /// the root the 6×6 system gives the root's twist; forwards, each joint's step follows
+    /// from its parent's twist.
     fn step(&mut self) {
-        for (d, g) in self.dx.iter_mut().zip(&self.g) {
-            *d = -*g;
+        let o = self.layout.root_offset;
+        self.bias.fill(Vector6::zeros());
+        for j in (0..self.links.len()).rev() {
+            let Link { parent, child, offset } = self.links[j];
+            let f = &self.factors[j];
+            let b = self.bias[child];
+            let pass = if f.revolute {
+                let y = f.d_inv[(0, 0)] * (f.twist.dot(&b) + self.g[offset]);
+                self.y[j] = Vector3::new(y, 0.0, 0.0);
+                b - f.u.column(0) * y
+            } else {
+                // Sᵀ b = b_ω − [c]× b_v = b_ω + b_v × c.
+                let g = Vector3::new(self.g[offset], self.g[offset + 1], self.g[offset + 2]);
+                let e = b.fixed_rows::<3>(0) + b.fixed_rows::<3>(3).cross(&f.center) + g;
+                let y = f.d_inv * e;
+                self.y[j] = y;
+                b - f.u * y
+            };
+            self.bias[parent] += pass;
         }
-        self.plan.solve(&self.h, &self.inv_diag, &self.layout.couples, &mut self.dx);
+        // The layout's root variables (w, t) move the root by the twist (w, r × w + t) with r
+        // the root's position: their gradient (g_w, g_v) is (g_ω − r × g_v, g_v) in twist terms.
+        let r = self.root_at;
+        let gw = Vector3::new(self.g[o], self.g[o + 1], self.g[o + 2]);
+        let gv = Vector3::new(self.g[o + 3], self.g[o + 4], self.g[o + 5]);
+        let gw = gw + r.cross(&gv);
+        let rhs = self.bias[0] + Vector6::new(gw.x, gw.y, gw.z, gv.x, gv.y, gv.z);
+        let v0 = match &self.root_factor {
+            Some(ch) => -ch.solve(&rhs),
+            None => Vector6::zeros(),
+        };
+        self.vel[0] = v0;
+        for j in 0..self.links.len() {
+            let Link { parent, child, offset } = self.links[j];
+            let f = &self.factors[j];
+            let vp = self.vel[parent];
+            if f.revolute {
+                let delta = -(f.d_inv[(0, 0)] * f.u.column(0).dot(&vp) + self.y[j].x);
+                self.vel[child] = vp + f.twist * delta;
+                self.dx[offset] = delta;
+            } else {
+                let delta = -(f.d_inv * f.u.tr_mul(&vp) + self.y[j]);
+                let v = f.center.cross(&delta);
+                self.vel[child] = vp + Vector6::new(delta.x, delta.y, delta.z, v.x, v.y, v.z);
+                self.dx[offset..offset + 3].copy_from_slice(delta.as_slice());
+            }
+        }
+        let w = v0.fixed_rows::<3>(0).into_owned();
+        let t = v0.fixed_rows::<3>(3) - r.cross(&w);
+        self.dx[o..o + 3].copy_from_slice(w.as_slice());
+        self.dx[o + 3..o + 6].copy_from_slice(t.as_slice());
+    }
+
+    /// Each used segment's residual after the last step, from the residuals of the last
+    /// linearisation and the step's segment twists: exact to second order in the step, which
+    /// is all a converged step leaves.
+    fn predict(&mut self, used: &[bool]) {
+        for s in 0..self.resid.len() {
+            if !used[s] {
+                continue;
+            }
+            let (wr, wt) = self.inv_sigma[s];
+            let v = self.vel[s];
+            let w = v.fixed_rows::<3>(0).into_owned();
+            let p = self.poses[s].translation.vector;
+            let moved = wr * w;
+            let shifted = wt * (v.fixed_rows::<3>(3) + w.cross(&p));
+            let r = &mut self.resid[s];
+            for k in 0..3 {
+                r[k] += moved[k];
+                r[k + 3] += shifted[k];
+            }
+        }
     }
 
     /// Applies the variable change `dx`; returns its largest component.
@@ -597,7 +665,7 @@ impl<'a> FrameSolver<'a> {
         self.factor(damping);
         // Whether the factored normal matrix was built at `st` itself.
         let mut fresh = true;
-        let mut trial = std::mem::replace(&mut self.trial, st.clone());
+        let mut trial = std::mem::replace(&mut self.trial, FrameState::empty());
         let mut current = true;
         let mut last_change = f64::INFINITY;
         for _ in 0..40 {
@@ -606,7 +674,6 @@ impl<'a> FrameSolver<'a> {
             let dx = std::mem::take(&mut self.dx);
             let change = self.apply(&mut trial, &dx);
             self.dx = dx;
-            self.forward(&trial);
             // Converged when the steps left (shrinking by the ratio of the last two) add up
             // to less than a micrometre or microradian.
             let remaining = if last_change.is_finite() {
@@ -617,14 +684,14 @@ impl<'a> FrameSolver<'a> {
             };
             last_change = change;
             if change < CONVERGED || remaining < CONVERGED_REMAINING {
-                // A step this small cannot make things worse; take it without a new gradient.
+                // A step this small cannot make things worse; take it without a new gradient,
+                // and its residuals from the linearisation it was taken from.
                 st.clone_from(&trial);
-                for s in 0..meas.len() {
-                    self.record(s, meas, used);
-                }
+                self.predict(used);
                 current = true;
                 break;
             }
+            self.forward(&trial);
             let new_cost = self.linearize(&trial, meas, used, false);
             let worse = new_cost > cost * (1.0 + 1e-9) && new_cost > 1e-24;
             if !worse {
@@ -655,14 +722,15 @@ impl<'a> FrameSolver<'a> {
             *q = unit(q);
         }
         st.root.rotation = unit(&st.root.rotation);
-        // `seg_cost` and the poses hold the last linearised state, which is `st` unless the
-        // loop gave up on a trial step.
+        // The residuals are `st`'s unless the loop gave up on a trial step (then the trial's).
+        // The poses are those of the last linearisation, not always `st`'s.
         if !current {
             self.forward(st);
             for s in 0..meas.len() {
                 self.record(s, meas, used);
             }
         }
+        self.settle();
         &self.seg_cost
     }
 
@@ -692,7 +760,6 @@ impl<'a> FrameSolver<'a> {
     ) -> bool {
         st.clone_from(held);
         self.prior.clone_from(held);
-        let spread = |s: usize| 1.0 / self.inv_sigma[s].0;
         for (j, joint) in self.topo.joints.iter().enumerate() {
             let (Some(p), Some(c)) = (&meas[joint.parent], &meas[joint.child]) else { continue };
             if !(used[joint.parent] && used[joint.child]) {
@@ -700,8 +767,8 @@ impl<'a> FrameSolver<'a> {
             }
             let rel = p.rotation.inverse() * c.rotation;
             // Within the tolerance angle τ of `rel` when |q·rel| > cos(τ/2).
-            let tol = (5.0 * 3f64.sqrt() * spread(joint.parent).hypot(spread(joint.child))).max(1f64.to_radians());
-            let close = |q: &UnitQuaternion<f64>| q.quaternion().dot(rel.quaternion()).abs() > (0.5 * tol).cos();
+            let cos_half_tol = self.joint_close[j];
+            let close = |q: &UnitQuaternion<f64>| q.quaternion().dot(rel.quaternion()).abs() > cos_half_tol;
             match &self.geom[j].kind {
                 JointKind::Spherical => {
                     st.rotations[j] = rel;
@@ -737,12 +804,8 @@ impl<'a> FrameSolver<'a> {
             if let Some(b) = before {
                 let t = 2.0 * held.root.translation.vector - b.root.translation.vector;
                 let r = unit(&(held.root.rotation * b.root.rotation.inverse() * held.root.rotation));
-                let (rot_tol, pos_tol) = (
-                    (5.0 * 3f64.sqrt() * spread(0)).max(1f64.to_radians()),
-                    (5.0 * 3f64.sqrt() / self.inv_sigma[0].1).max(0.01),
-                );
-                let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > (0.5 * rot_tol).cos();
-                if (t - st.root.translation.vector).norm() < pos_tol && near {
+                let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > self.root_close;
+                if (t - st.root.translation.vector).norm() < self.root_near && near {
                     st.root = Isometry3::from_parts(Translation3::from(t), r);
                 }
             }
@@ -910,6 +973,35 @@ mod tests {
         }
     }
 
+    /// The dense normal matrix of the last `linearize` with `hessian`, over the layout's
+    /// variables: entry (a, b) is `ξ_aᵀ (Σ_s P_sᵀ P_s) ξ_b` over the segments both move, plus
+    /// the priors.
+    fn dense_normal_matrix(solver: &FrameSolver) -> nalgebra::DMatrix<f64> {
+        let n = solver.layout.n;
+        let ns = solver.poses.len();
+        let mut moves = vec![vec![true; ns]; n];
+        for (j, geo) in solver.geom.iter().enumerate() {
+            for k in 0..dof(&geo.kind) {
+                moves[solver.layout.offset[j] + k] = (0..ns).map(|s| solver.layout.subtree[j].contains(&s)).collect();
+            }
+        }
+        let mut h = nalgebra::DMatrix::zeros(n, n);
+        for a in 0..n {
+            for b in 0..n {
+                for s in (0..ns).filter(|&s| moves[a][s] && moves[b][s]) {
+                    h[(a, b)] += solver.twist[a].dot(&(solver.inertia[s] * solver.twist[b]));
+                }
+            }
+        }
+        for (j, geo) in solver.geom.iter().enumerate() {
+            for k in 0..dof(&geo.kind) {
+                let o = solver.layout.offset[j] + k;
+                h[(o, o)] += solver.prior_w[j];
+            }
+        }
+        h
+    }
+
     /// At a zero-residual state the normal matrix is the Hessian of half the cost: its
     /// product with any direction matches the finite-difference change of the gradient.
     #[test]
@@ -922,18 +1014,56 @@ mod tests {
         solver.forward(&st);
         solver.linearize(&st, &meas, &vec![true; meas.len()], true);
         let n = solver.layout.n;
-        let h = solver.h.clone();
-        let full = |i: usize, k: usize| if i >= k { h[i * n + k] } else { h[k * n + i] };
+        let h = dense_normal_matrix(&solver);
         let eps = 1e-6;
         for k in 0..n {
             let (gp, gm) =
                 (gradient_after(&mut solver, &st, &meas, k, eps).1, gradient_after(&mut solver, &st, &meas, k, -eps).1);
             for i in 0..n {
                 let fd = (gp[i] - gm[i]) / (2.0 * eps);
-                let an = full(i, k);
+                let an = h[(i, k)];
                 assert!((fd - an).abs() < 1e-3 * (1.0 + an.abs()), "H[{i}][{k}]: fd {fd} analytic {an}");
             }
         }
+    }
+
+    /// The step of the tree elimination is the solution of the dense normal equations
+    /// `H dx = −g`, also with segments left out (their joints held by the prior) and with
+    /// the normal matrix built at another state than the gradient.
+    #[test]
+    fn tree_step_solves_the_normal_equations() {
+        let (topo, g, geom) = truth(3);
+        let noise = vec![Noise { translation_m: 0.002, rotation_rad: 0.02 }; topo.segments.len()];
+        let mut solver = FrameSolver::new(&topo, &geom, &noise);
+        let meas: Vec<Option<Isometry3<f64>>> = g.capture.segments.iter().map(|s| s.poses[1]).collect();
+        // The root; an upper arm (a spherical joint held by its prior, the forearm and hand
+        // still seen); the other forearm and hand (two revolute joints held, nothing beyond).
+        let seg = |name: &str| topo.segments.iter().position(|s| s == name).unwrap();
+        let left_out = [0, seg("left_upper_arm"), seg("right_forearm"), seg("right_hand")];
+        let used: Vec<bool> = (0..meas.len()).map(|s| !left_out.contains(&s)).collect();
+        let st = true_state(&g, 1);
+        solver.hold(&true_state(&g, 0));
+        solver.forward(&st);
+        solver.linearize(&st, &meas, &used, true);
+        let h = dense_normal_matrix(&solver);
+        solver.factor(0.0);
+        // The gradient at a moved state, the normal matrix kept.
+        let mut moved = st.clone();
+        let mut dx = vec![0.0; solver.layout.n];
+        for (i, d) in dx.iter_mut().enumerate() {
+            *d = 0.01 * ((i as f64) * 0.7).sin();
+        }
+        solver.apply(&mut moved, &dx);
+        solver.forward(&moved);
+        solver.linearize(&moved, &meas, &used, false);
+        solver.step();
+        // The old state's normal matrix with the new gradient, both over the layout's variables.
+        let grad = nalgebra::DVector::from_column_slice(&solver.g);
+        let want = h.lu().solve(&(-&grad)).unwrap();
+        let got = nalgebra::DVector::from_column_slice(&solver.dx);
+        let err = (&got - &want).amax();
+        assert!(err < 1e-9 * (1.0 + want.amax()), "step differs by {err:.3e} (step {:.3e})", want.amax());
+        assert!(want.amax() > 1e-4, "the test must take a real step");
     }
 
     /// From a start a few degrees off in every joint, the fit of an exact frame reaches it to
