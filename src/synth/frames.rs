@@ -201,6 +201,8 @@ pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     if s2 < 0.01 {
         // The angle is 2·asin|v|: v · 2·asin(s)/s, whose series in s² to the s¹⁰ term is
         // exact to 1e-12 for s ≤ 0.1 (angles up to 11°), without a division or a square root.
+        // (One chain of products: out-of-order execution overlaps it with the next segment's,
+        // which a branch to a shorter series for smaller angles only gets in the way of.)
         let k = 1.0
             + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * (35.0 / 1152.0 + s2 * (63.0 / 2816.0)))));
         v * (2.0 * k)
@@ -220,10 +222,11 @@ pub fn unit(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
 pub fn exp_rotation(w: &Vector3<f64>) -> UnitQuaternion<f64> {
     let h2 = w.norm_squared() * 0.25;
     if h2 < 1e-4 {
-        // cos and sin/x of the half angle to fourth order; the next term is below 1e-12.
-        let c = 1.0 - h2 / 2.0 + h2 * h2 / 24.0;
-        let s = 0.5 * (1.0 - h2 / 6.0 + h2 * h2 / 120.0);
-        UnitQuaternion::new_normalize(nalgebra::Quaternion::new(c, s * w.x, s * w.y, s * w.z))
+        // cos and sin/x of the half angle to fourth order; the next terms are below 1e-14,
+        // and so is the result's distance from unit length.
+        let c = 1.0 + h2 * (-0.5 + h2 * (1.0 / 24.0));
+        let s = 0.5 + h2 * (-1.0 / 12.0 + h2 * (1.0 / 240.0));
+        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(c, s * w.x, s * w.y, s * w.z))
     } else {
         UnitQuaternion::from_scaled_axis(*w)
     }
@@ -950,6 +953,29 @@ mod tests {
         let used = vec![true; meas.len()];
         let cost = solver.linearize(&s2, meas, &used, false);
         (cost, solver.g.clone())
+    }
+
+    /// The series forms of log and exp agree with nalgebra's trigonometric ones over every
+    /// range they cover (log to 1e-13 of the angle, exp to 1e-14), and the exp is unit length.
+    #[test]
+    fn log_and_exp_series_match_the_exact_forms() {
+        let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
+        for k in 0..400 {
+            let angle = 1e-7 * 1.05f64.powi(k);
+            if angle > 1.0 {
+                break;
+            }
+            let w = axis * angle;
+            let q = UnitQuaternion::from_scaled_axis(w);
+            for q in [q, UnitQuaternion::new_unchecked(-q.into_inner())] {
+                let err = (log_rotation(&q) - w).norm() / angle;
+                assert!(err < 1e-13, "log at {angle:.3e} rad: {err:.3e} off, relative");
+            }
+            let e = exp_rotation(&w);
+            let err = (e.coords - q.coords).amax();
+            assert!(err < 1e-14, "exp at {angle:.3e} rad: {err:.3e} off");
+            assert!((e.quaternion().norm() - 1.0).abs() < 1e-14, "exp at {angle:.3e} rad: not unit");
+        }
     }
 
     /// The analytic gradient of the frame cost matches finite differences (noisy data).
