@@ -163,9 +163,9 @@ pub struct FrameSolver<'a> {
     inertia: Vec<Matrix6<f64>>,
     acc_phi: Vec<Vector6<f64>>,
     phi_all: Vector6<f64>,
-    /// Per variable, its world twist; per joint, its centre in the world.
-    twist: Vec<Vector6<f64>>,
+    /// Per joint, its centre in the world and (revolute) its world axis.
     center: Vec<Vector3<f64>>,
+    axis: Vec<Vector3<f64>>,
     /// The factored normal matrix: per segment its articulated matrix (the subtree's
     /// `P_sᵀ P_s` with the joints beyond eliminated), per joint its factor, the root's
     /// Cholesky factor and the root position it was built at.
@@ -286,8 +286,8 @@ impl<'a> FrameSolver<'a> {
             inertia: vec![Matrix6::zeros(); ns],
             acc_phi: vec![Vector6::zeros(); nj],
             phi_all: Vector6::zeros(),
-            twist: vec![Vector6::zeros(); n],
             center: vec![Vector3::zeros(); nj],
+            axis: vec![Vector3::zeros(); nj],
             art: vec![Matrix6::zeros(); ns],
             factors,
             links,
@@ -412,45 +412,30 @@ impl<'a> FrameSolver<'a> {
             phi_all += self.acc_phi[k];
         }
         self.phi_all = phi_all;
-        // Twists of every degree of freedom, in the layout's order.
+        // A rotation about a world axis e through c has the twist (e, c × e), so its gradient
+        // entry is eᵀ(φ_ω + φ_v × c) for the φ summed over the segments it moves; a
+        // translation along e has the twist (0, e).
+        let torque = |phi: &Vector6<f64>, c: &Vector3<f64>| phi.fixed_rows::<3>(0) + phi.fixed_rows::<3>(3).cross(c);
         let root_t = st.root.translation.vector;
         self.root_t = root_t;
-        for k in 0..3 {
-            let e = Vector3::ith(k, 1.0);
-            let v = root_t.cross(&e);
-            self.twist[self.layout.root_offset + k] = Vector6::new(e.x, e.y, e.z, v.x, v.y, v.z);
-            self.twist[self.layout.root_offset + 3 + k] = Vector6::new(0.0, 0.0, 0.0, e.x, e.y, e.z);
-        }
-        for (j, joint) in self.topo.joints.iter().enumerate() {
-            let parent = &self.poses[joint.parent];
+        for (j, link) in self.links.iter().enumerate() {
+            let parent = &self.poses[link.parent];
             let c = (parent * Point3::from(self.geom[j].u)).coords;
             self.center[j] = c;
-            let o = self.layout.offset[j];
+            let o = link.offset;
+            let t = torque(&self.acc_phi[j], &c);
             match &self.geom[j].kind {
-                JointKind::Spherical => {
-                    for k in 0..3 {
-                        let e = Vector3::ith(k, 1.0);
-                        let v = c.cross(&e);
-                        self.twist[o + k] = Vector6::new(e.x, e.y, e.z, v.x, v.y, v.z);
-                    }
-                }
+                JointKind::Spherical => self.g[o..o + 3].copy_from_slice(t.as_slice()),
                 JointKind::Revolute { axis_in_parent, .. } => {
                     let w = parent.rotation * axis_in_parent;
-                    let v = c.cross(&w);
-                    self.twist[o] = Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z);
+                    self.axis[j] = w;
+                    self.g[o] = w.dot(&t);
                 }
             }
         }
-        for (j, geom) in self.geom.iter().enumerate() {
-            let o = self.layout.offset[j];
-            for d in 0..dof(&geom.kind) {
-                self.g[o + d] = self.twist[o + d].dot(&self.acc_phi[j]);
-            }
-        }
-        for d in 0..6 {
-            let i = self.layout.root_offset + d;
-            self.g[i] = self.twist[i].dot(&phi_all);
-        }
+        let o = self.layout.root_offset;
+        self.g[o..o + 3].copy_from_slice(torque(&phi_all, &root_t).as_slice());
+        self.g[o + 3..o + 6].copy_from_slice(phi_all.fixed_rows::<3>(3).into_owned().as_slice());
         cost + self.add_prior(st, used, hessian)
     }
 
@@ -499,13 +484,15 @@ impl<'a> FrameSolver<'a> {
         let scale = 1.0 + damping;
         self.art.copy_from_slice(&self.inertia);
         for j in (0..self.links.len()).rev() {
-            let Link { parent, child, offset } = self.links[j];
+            let Link { parent, child, .. } = self.links[j];
             let a = self.art[child];
             let f = &mut self.factors[j];
             let prior = self.prior_w[j];
             let mut reduced = a;
             if f.revolute {
-                let s = self.twist[offset];
+                let (w, c) = (self.axis[j], self.center[j]);
+                let v = c.cross(&w);
+                let s = Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z);
                 let u = a * s;
                 let d = (s.dot(&u) + prior) * scale;
                 let d_inv = if d > 0.0 { 1.0 / d } else { 0.0 };
@@ -999,11 +986,34 @@ mod tests {
         }
     }
 
+    /// The world twist of every variable at the last linearisation, in the layout's order.
+    fn twists(solver: &FrameSolver) -> Vec<Vector6<f64>> {
+        let rot = |e: Vector3<f64>, c: Vector3<f64>| {
+            let v = c.cross(&e);
+            Vector6::new(e.x, e.y, e.z, v.x, v.y, v.z)
+        };
+        let mut t = vec![Vector6::zeros(); solver.layout.n];
+        for (j, geo) in solver.geom.iter().enumerate() {
+            let (o, c) = (solver.layout.offset[j], solver.center[j]);
+            match geo.kind {
+                JointKind::Spherical => (0..3).for_each(|k| t[o + k] = rot(Vector3::ith(k, 1.0), c)),
+                JointKind::Revolute { .. } => t[o] = rot(solver.axis[j], c),
+            }
+        }
+        let o = solver.layout.root_offset;
+        for k in 0..3 {
+            t[o + k] = rot(Vector3::ith(k, 1.0), solver.root_t);
+            t[o + 3 + k] = Vector6::ith(3 + k, 1.0);
+        }
+        t
+    }
+
     /// The dense normal matrix of the last `linearize` with `hessian`, over the layout's
     /// variables: entry (a, b) is `ξ_aᵀ (Σ_s P_sᵀ P_s) ξ_b` over the segments both move, plus
     /// the priors.
     fn dense_normal_matrix(solver: &FrameSolver) -> nalgebra::DMatrix<f64> {
         let n = solver.layout.n;
+        let twist = twists(solver);
         let ns = solver.poses.len();
         let mut moves = vec![vec![true; ns]; n];
         for (j, geo) in solver.geom.iter().enumerate() {
@@ -1015,7 +1025,7 @@ mod tests {
         for a in 0..n {
             for b in 0..n {
                 for s in (0..ns).filter(|&s| moves[a][s] && moves[b][s]) {
-                    h[(a, b)] += solver.twist[a].dot(&(solver.inertia[s] * solver.twist[b]));
+                    h[(a, b)] += twist[a].dot(&(solver.inertia[s] * twist[b]));
                 }
             }
         }

@@ -112,7 +112,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     // Joint by joint, outward from the root.
     let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
     for (j, tj) in topo.joints.iter().enumerate() {
-        let (mut frames, mut relative) = (Vec::new(), Vec::new());
+        let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
         for f in 0..nf {
             if let (Some(p), Some(c)) = (&meas[tj.parent][f], &meas[tj.child][f]) {
                 frames.push(f);
