@@ -16,7 +16,7 @@ use super::noise::Noise;
 use crate::skeleton::JointKind;
 use crate::topology::Topology;
 use nalgebra::{
-    Cholesky, Isometry3, Matrix3, Matrix6, Matrix6x3, Point3, Translation3, U6, Unit, UnitQuaternion, Vector3, Vector6,
+    Cholesky, Isometry3, Matrix3, Matrix6, Matrix6x3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6,
 };
 
 /// The solved geometry of one joint as the frame solver needs it.
@@ -172,7 +172,9 @@ pub struct FrameSolver<'a> {
     art: Vec<Matrix6<f64>>,
     factors: Vec<JointFactor>,
     links: Vec<Link>,
-    root_factor: Option<Cholesky<f64, U6>>,
+    /// The inverse of the root's articulated matrix (zero where it could not be factored): a
+    /// product in each step instead of two triangular solves, whose divisions form a chain.
+    root_inverse: Matrix6<f64>,
     root_at: Vector3<f64>,
     /// The root position of the last linearisation.
     root_t: Vector3<f64>,
@@ -291,7 +293,7 @@ impl<'a> FrameSolver<'a> {
             art: vec![Matrix6::zeros(); ns],
             factors,
             links,
-            root_factor: None,
+            root_inverse: Matrix6::zeros(),
             root_at: Vector3::zeros(),
             root_t: Vector3::zeros(),
             vel: vec![Vector6::zeros(); ns],
@@ -525,7 +527,9 @@ impl<'a> FrameSolver<'a> {
             // keeps the factor finite there (the gradient has no component along them).
             a0[(i, i)] = a0[(i, i)] * scale + 1e-12;
         }
-        self.root_factor = Cholesky::new(a0).or_else(|| Cholesky::new_with_substitute(a0, 1e-12));
+        self.root_inverse = Cholesky::new(a0)
+            .or_else(|| Cholesky::new_with_substitute(a0, 1e-12))
+            .map_or_else(Matrix6::zeros, |ch| ch.inverse());
         self.root_at = self.root_t;
     }
 
@@ -563,10 +567,7 @@ impl<'a> FrameSolver<'a> {
         let gv = Vector3::new(self.g[o + 3], self.g[o + 4], self.g[o + 5]);
         let gw = gw + r.cross(&gv);
         let rhs = self.bias[0] + Vector6::new(gw.x, gw.y, gw.z, gv.x, gv.y, gv.z);
-        let v0 = match &self.root_factor {
-            Some(ch) => -ch.solve(&rhs),
-            None => Vector6::zeros(),
-        };
+        let v0 = -(self.root_inverse * rhs);
         self.vel[0] = v0;
         for j in 0..self.links.len() {
             let Link { parent, child, offset } = self.links[j];
