@@ -487,10 +487,14 @@ impl<'a> FrameSolver<'a> {
         self.art.copy_from_slice(&self.inertia);
         for j in (0..self.links.len()).rev() {
             let Link { parent, child, .. } = self.links[j];
-            let a = self.art[child];
+            // The eliminations below update only the lower triangles (the matrices are
+            // symmetric); U needs the whole of A.
+            let mut a = self.art[child];
+            a.fill_upper_triangle_with_lower_triangle();
             let f = &mut self.factors[j];
             let prior = self.prior_w[j];
-            let mut reduced = a;
+            let target = &mut self.art[parent];
+            *target += a;
             if f.revolute {
                 let (w, c) = (self.axis[j], self.center[j]);
                 let v = c.cross(&w);
@@ -501,7 +505,7 @@ impl<'a> FrameSolver<'a> {
                 f.twist = s;
                 f.u.set_column(0, &u);
                 f.d_inv[(0, 0)] = d_inv;
-                reduced.ger(-d_inv, &u, &u, 1.0);
+                target.syger(-d_inv, &u, &u, 1.0);
             } else {
                 // S = [I; [c]×]: U = A's left half plus its right half times [c]×.
                 let c = self.center[j];
@@ -516,10 +520,9 @@ impl<'a> FrameSolver<'a> {
                 f.d_inv = d.try_inverse().unwrap_or_else(Matrix3::zeros);
                 let k = f.u * f.d_inv;
                 for i in 0..3 {
-                    reduced.ger(-1.0, &k.column(i), &f.u.column(i), 1.0);
+                    target.syger(-1.0, &k.column(i), &f.u.column(i), 1.0);
                 }
             }
-            self.art[parent] += reduced;
         }
         let mut a0 = self.art[0];
         for i in 0..6 {
@@ -740,7 +743,9 @@ impl<'a> FrameSolver<'a> {
     /// [`initial_state`](Self::initial_state), but where `before` (the frame before `held`)
     /// is given, each joint starts from the two frames' motion carried on at constant velocity
     /// if that agrees with the measured relative rotation to within five times its noise (and
-    /// 1° at least): that start carries the fitted, not the raw, noise.
+    /// 1° at least): that start carries the fitted, not the raw, noise. (The prediction's
+    /// product of three rotations is off unit length by rounding only; the fit that follows
+    /// brings every rotation back to it.)
     pub fn initial_state_with(
         &mut self,
         meas: &[Option<Isometry3<f64>>],
@@ -764,7 +769,7 @@ impl<'a> FrameSolver<'a> {
                 JointKind::Spherical => {
                     st.rotations[j] = rel;
                     if let Some(b) = before {
-                        let q = unit(&(held.rotations[j] * b.rotations[j].inverse() * held.rotations[j]));
+                        let q = held.rotations[j] * b.rotations[j].inverse() * held.rotations[j];
                         if close(&q) {
                             st.rotations[j] = q;
                         }
@@ -776,7 +781,7 @@ impl<'a> FrameSolver<'a> {
                         // Rot(axis, 2θ₁ − θ₂)·zero = exp(axis·(θ₁ − θ₂))·Rot(axis, θ₁)·zero.
                         let step = held.angles[j] - b.angles[j];
                         let a = held.angles[j] + step;
-                        let q = unit(&(exp_rotation(&(axis_in_parent * step)) * held.rotations[j]));
+                        let q = exp_rotation(&(axis_in_parent * step)) * held.rotations[j];
                         if close(&q) {
                             st.angles[j] = a;
                             st.rotations[j] = q;
@@ -794,7 +799,7 @@ impl<'a> FrameSolver<'a> {
             st.root = meas[0].unwrap();
             if let Some(b) = before {
                 let t = 2.0 * held.root.translation.vector - b.root.translation.vector;
-                let r = unit(&(held.root.rotation * b.root.rotation.inverse() * held.root.rotation));
+                let r = held.root.rotation * b.root.rotation.inverse() * held.root.rotation;
                 let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > self.root_close;
                 if (t - st.root.translation.vector).norm() < self.root_near && near {
                     st.root = Isometry3::from_parts(Translation3::from(t), r);
