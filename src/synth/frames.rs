@@ -308,10 +308,17 @@ impl<'a> FrameSolver<'a> {
         Isometry3::from_parts(Translation3::from(g.u - q * g.v), *q)
     }
 
+    /// The world poses of all segments for `st`, and the world centre of every joint (on the
+    /// way: the child's origin is the centre less the child's rotation of v).
     fn forward(&mut self, st: &FrameState) {
         self.poses[0] = st.root;
-        for (j, joint) in self.topo.joints.iter().enumerate() {
-            self.poses[joint.child] = self.poses[joint.parent] * self.relative(j, &st.rotations[j]);
+        for (j, link) in self.links.iter().enumerate() {
+            let parent = self.poses[link.parent];
+            let g = &self.geom[j];
+            let c = (parent * Point3::from(g.u)).coords;
+            let rotation = parent.rotation * st.rotations[j];
+            self.center[j] = c;
+            self.poses[link.child] = Isometry3::from_parts(Translation3::from(c - rotation * g.v), rotation);
         }
     }
 
@@ -344,7 +351,7 @@ impl<'a> FrameSolver<'a> {
         }
     }
 
-    /// Linearises the fit at the current poses (`forward` done): fills the gradient and, with
+    /// Linearises the fit at the current poses and centres (`forward` done): fills the gradient and, with
     /// `hessian`, each segment's `P_sᵀ P_s` for [`factor`](Self::factor); stores each used
     /// segment's residual and weighted squared residual and returns the cost.
     ///
@@ -422,8 +429,7 @@ impl<'a> FrameSolver<'a> {
         self.root_t = root_t;
         for (j, link) in self.links.iter().enumerate() {
             let parent = &self.poses[link.parent];
-            let c = (parent * Point3::from(self.geom[j].u)).coords;
-            self.center[j] = c;
+            let c = self.center[j];
             let o = link.offset;
             let t = torque(&self.acc_phi[j], &c);
             match &self.geom[j].kind {

@@ -84,13 +84,15 @@ impl JointFit {
             _ => None,
         };
         // Each sample's residuals in units of the cut-off (≥ 1 is rejected).
+        let per_point = 1.0 / (TUKEY_C * pos);
+        let hinge = hinge.map(|(ap, ac, sa)| (ap, ac, 1.0 / (TUKEY_C * sa)));
         let badness: Vec<f64> = s
             .relative
             .iter()
             .map(|rel| {
                 let r = rel.rotation;
-                let point = (self.u - r * self.v - rel.translation.vector).norm() / (TUKEY_C * pos);
-                let axis = hinge.map_or(0.0, |(ap, ac, sa)| (r * ac - ap).norm() / (TUKEY_C * sa));
+                let point = (self.u - r * self.v - rel.translation.vector).norm() * per_point;
+                let axis = hinge.map_or(0.0, |(ap, ac, per_axis)| (r * ac - ap).norm() * per_axis);
                 point.max(axis)
             })
             .collect();
