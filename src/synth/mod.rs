@@ -185,7 +185,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
     }
     let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
-    let motion = solve_frames(topo, &geom, &input);
+    let mut motion = solve_frames(topo, &geom, &input);
 
     // Segment fit statistics and warnings on gaps and outliers.
     let ns = topo.segments.len();
@@ -249,9 +249,9 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             center_in_parent: geom[j].u,
             center_in_child: geom[j].v,
             residual_rms_m: fits[j].residual_rms_m,
-            relative_rotations: motion.rotations[j].clone(),
+            relative_rotations: std::mem::take(&mut motion.rotations[j]),
             hinge_angles: match fits[j].kind {
-                JointKind::Revolute { .. } => motion.angles[j].clone(),
+                JointKind::Revolute { .. } => std::mem::take(&mut motion.angles[j]),
                 JointKind::Spherical => Vec::new(),
             },
         })
