@@ -158,23 +158,23 @@ pub struct FrameSolver<'a> {
     /// Per joint: the weight of its prior (zero when its child is used).
     prior_w: Vec<f64>,
     /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: the sum of `P_sᵀ ρ_s` over the
-    /// joint's subtree; over all segments.
+    /// joint's subtree.
     phi: Vec<Vector6<f64>>,
     inertia: Vec<Matrix6<f64>>,
     acc_phi: Vec<Vector6<f64>>,
-    phi_all: Vector6<f64>,
     /// Per joint, its centre in the world and (revolute) its world axis.
     center: Vec<Vector3<f64>>,
     axis: Vec<Vector3<f64>>,
+    /// Per joint, its segments and variable offset.
+    links: Vec<Link>,
     /// The factored normal matrix: per segment its articulated matrix (the subtree's
-    /// `P_sᵀ P_s` with the joints beyond eliminated), per joint its factor, the root's
-    /// Cholesky factor and the root position it was built at.
+    /// `P_sᵀ P_s` with the joints beyond eliminated, lower triangle), per joint its factor.
     art: Vec<Matrix6<f64>>,
     factors: Vec<JointFactor>,
-    links: Vec<Link>,
     /// The inverse of the root's articulated matrix (zero where it could not be factored): a
     /// product in each step instead of two triangular solves, whose divisions form a chain.
     root_inverse: Matrix6<f64>,
+    /// The root position the factored matrix's root twists are taken about.
     root_at: Vector3<f64>,
     /// The root position of the last linearisation.
     root_t: Vector3<f64>,
@@ -287,7 +287,6 @@ impl<'a> FrameSolver<'a> {
             phi: vec![Vector6::zeros(); ns],
             inertia: vec![Matrix6::zeros(); ns],
             acc_phi: vec![Vector6::zeros(); nj],
-            phi_all: Vector6::zeros(),
             center: vec![Vector3::zeros(); nj],
             axis: vec![Vector3::zeros(); nj],
             art: vec![Matrix6::zeros(); ns],
@@ -351,9 +350,9 @@ impl<'a> FrameSolver<'a> {
         }
     }
 
-    /// Linearises the fit at the current poses and centres (`forward` done): fills the gradient and, with
-    /// `hessian`, each segment's `P_sᵀ P_s` for [`factor`](Self::factor); stores each used
-    /// segment's residual and weighted squared residual and returns the cost.
+    /// Linearises the fit at the current poses and centres (`forward` done): fills the
+    /// gradient and, with `hessian`, each segment's `P_sᵀ P_s` and each joint's prior weight
+    /// for [`factor`](Self::factor); stores each used segment's residual and returns the cost.
     ///
     /// In spatial-vector form a joint degree of freedom is a world twist ξ = (ω, c × ω), and
     /// a segment's pose moves with the twist `V_s`, the sum of the twists on its path; its
@@ -420,7 +419,6 @@ impl<'a> FrameSolver<'a> {
         for &k in &self.topo.child_joints[0] {
             phi_all += self.acc_phi[k];
         }
-        self.phi_all = phi_all;
         // A rotation about a world axis e through c has the twist (e, c × e), so its gradient
         // entry is eᵀ(φ_ω + φ_v × c) for the φ summed over the segments it moves; a
         // translation along e has the twist (0, e).
