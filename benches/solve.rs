@@ -23,10 +23,10 @@ fn bench_solve(c: &mut Criterion) {
     group.finish();
 }
 
-/// Reading and solving the CMU capture of ../shared/data (278 frames at 120 fps); the issue's
+/// Reading and solving the CMU capture in tests/data/bvh (278 frames at 120 fps); the issue's
 /// target is under 0.2 s.
 fn bench_cmu(c: &mut Criterion) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/bvh/cmu_deepmotion_example.bvh");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bvh/cmu_deepmotion_example.bvh");
     if !path.is_file() {
         eprintln!("skipping the CMU bench: {} is not there", path.display());
         return;

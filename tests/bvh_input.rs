@@ -1,4 +1,4 @@
-//! Real BVH captures in (the third-party files of ../shared/data/bvh, read from there): every
+//! Real BVH captures in (the third-party files in tests/data/bvh, listed in tests/data/SOURCES.md): every
 //! one solves end to end with human-pelvis, and the solved joints sit on the BVH's own joints,
 //! which are true rotation centres. Malformed files get an error with the line number.
 
@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/bvh").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bvh").join(name)
 }
 
 const FILES: [&str; 4] = [

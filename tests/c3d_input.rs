@@ -1,4 +1,4 @@
-//! Real C3D captures in (the third-party files of ../shared/data/c3d, read from there): the
+//! Real C3D captures in (the third-party files in tests/data/c3d, listed in tests/data/SOURCES.md): the
 //! Eb015pi gait file's marker clusters solve both legs; the ART file's three-point bodies
 //! become orthonormal poses; both run end to end through `solve`.
 
@@ -8,7 +8,7 @@ use common::kinsynth;
 use std::path::{Path, PathBuf};
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/c3d").join(name)
 }
 
 const LEGS_MARKERS: &str = r#"{"segments": {
