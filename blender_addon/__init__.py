@@ -52,7 +52,7 @@ def find_binary(context):
     addon = context.preferences.addons.get(_addon_key())
     configured = addon.preferences.binary if addon else ""
     if configured:
-        path = bpy.path.abspath(configured)
+        path = bpy.path.abspath(os.path.expanduser(configured))
         return path if os.path.isfile(path) and os.access(path, os.X_OK) else None
     return shutil.which("kinsynth")
 

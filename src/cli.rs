@@ -3,11 +3,11 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
-/// Kinematic synthesis of animated skeletons from captured rigid-body motion.
+/// Kinematic synthesis of animated skeletons from captured motion (pose files, BVH, C3D).
 #[derive(Debug, Parser)]
 #[command(name = "kinsynth", version, about)]
 pub struct Cli {
-    /// Print nothing but errors.
+    /// Print nothing but errors: no notes, progress, summary or warnings on stderr.
     #[arg(long, global = true)]
     pub quiet: bool,
     #[command(subcommand)]
@@ -16,13 +16,13 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Synthesize the kinematic skeleton of a capture and write the report, glTF and BVH.
+    /// Synthesize the kinematic skeleton of a capture and write the report, glTF, BVH and fit plot.
     Solve(SolveArgs),
     /// Write a synthetic capture of a known skeleton (and, with --truth, that skeleton).
     Generate(GenerateArgs),
     /// Compare a skeleton report with a truth file from `generate`.
     Evaluate(EvaluateArgs),
-    /// Turn a BVH capture into a pose file.
+    /// Turn a BVH or C3D capture into a pose file.
     Convert(ConvertArgs),
 }
 
@@ -56,7 +56,7 @@ impl InputUnits {
 /// How to read a BVH or C3D capture.
 #[derive(Debug, Args)]
 pub struct CaptureArgs {
-    /// A JSON object {"segment": "BVH joint"} for joints the built-in names do not cover.
+    /// BVH only: a JSON file {"segment": "BVH joint"} for joints the built-in names do not cover.
     #[arg(long)]
     pub map: Option<PathBuf>,
     /// C3D only: the marker set (art-human or a marker-set file).
@@ -69,7 +69,7 @@ pub struct CaptureArgs {
 
 #[derive(Debug, Args)]
 pub struct SolveArgs {
-    /// The capture: a pose file (.json) or a BVH (.bvh).
+    /// The capture: a pose file (.json), a BVH (.bvh) or a C3D capture (.c3d).
     pub input: PathBuf,
     #[command(flatten)]
     pub capture: CaptureArgs,
@@ -77,7 +77,8 @@ pub struct SolveArgs {
     /// file, human-pelvis for a BVH or C3D capture].
     #[arg(long)]
     pub topology: Option<String>,
-    /// Folder for skeleton.json, animation.glb and animation.bvh (created if missing).
+    /// Folder for skeleton.json, animation.glb, animation.bvh and fit.svg (created if missing).
+    /// With no output option at all they go into ./kinsynth-out/.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
     /// Write the JSON skeleton report here.
@@ -92,6 +93,9 @@ pub struct SolveArgs {
     /// Write a BVH here.
     #[arg(long)]
     pub bvh: Option<PathBuf>,
+    /// Write the picture of the fit (SVG) here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
     /// Units of the BVH's offsets and positions.
     #[arg(long, value_enum, default_value = "m")]
     pub bvh_units: BvhUnits,
@@ -142,7 +146,7 @@ pub struct GenerateArgs {
 
 #[derive(Debug, Args)]
 pub struct ConvertArgs {
-    /// The capture: a BVH (.bvh).
+    /// The capture: a BVH (.bvh) or a C3D capture (.c3d).
     pub input: PathBuf,
     /// Write the pose file here.
     #[arg(long)]

@@ -353,6 +353,7 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         segment_fit: vec![SegmentFit::default(); ns],
         warnings: Vec::new(),
         notes: Vec::new(),
+        diagnostics: Default::default(),
     };
     Generated { capture, truth }
 }

@@ -24,12 +24,14 @@ pub mod evaluate;
 pub mod export;
 pub mod generate;
 pub mod input;
+pub mod progress;
 pub mod run;
 pub mod skeleton;
+pub mod summary;
 pub mod synth;
 pub mod topology;
 
 pub use capture::Capture;
 pub use error::{Error, Location, Result};
-pub use skeleton::{JointKind, Skeleton, SolvedJoint};
+pub use skeleton::{JointKind, Skeleton, SolvedJoint, Warning, WarningKind};
 pub use topology::{JointType, Topology};

@@ -5,12 +5,13 @@ use crate::error::Location;
 use crate::error::{Error, Result};
 use crate::export::gltf::{self, GltfOptions};
 use crate::export::rig::Rig;
-use crate::export::{Staged, bvh, report};
+use crate::export::{Staged, bvh, plot, report};
 use crate::generate::{GenerateOptions, generate};
 use crate::input::InputKind;
-use crate::synth::{SolveOptions, solve};
+use crate::progress::Progress;
+use crate::summary::Summary;
+use crate::synth::{ProgressHook, SolveOptions, solve};
 use crate::topology::Topology;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Runs one command; `Ok` carries what to print on stdout.
@@ -24,71 +25,129 @@ pub fn run(cli: Cli) -> Result<String> {
     }
 }
 
-fn progress(quiet: bool, message: &str) {
-    if !quiet && std::io::stderr().is_terminal() {
-        eprintln!("{message}");
+/// Prints what reading the input decided, terminal or not (SPEC), unless `--quiet`.
+fn print_notes(quiet: bool, notes: &[String]) {
+    if !quiet {
+        for n in notes {
+            eprintln!("note: {n}");
+        }
+    }
+}
+
+/// The files `solve` writes, from its options: with none at all, `kinsynth-out/`.
+struct SolveOutputs {
+    report: Option<PathBuf>,
+    glb: Option<PathBuf>,
+    gltf: Option<PathBuf>,
+    bvh: Option<PathBuf>,
+    plot: Option<PathBuf>,
+    /// The folder to create, with whether it is the default one.
+    dir: Option<(PathBuf, bool)>,
+}
+
+impl SolveOutputs {
+    fn of(a: &SolveArgs) -> SolveOutputs {
+        let explicit = a.report.is_some() || a.glb.is_some() || a.gltf.is_some() || a.bvh.is_some() || a.plot.is_some();
+        if explicit {
+            return SolveOutputs {
+                report: a.report.clone(),
+                glb: a.glb.clone(),
+                gltf: a.gltf.clone(),
+                bvh: a.bvh.clone(),
+                plot: a.plot.clone(),
+                dir: None,
+            };
+        }
+        let (dir, default) = match &a.out_dir {
+            Some(d) => (d.clone(), false),
+            None => (PathBuf::from("kinsynth-out"), true),
+        };
+        SolveOutputs {
+            report: Some(dir.join("skeleton.json")),
+            glb: Some(dir.join("animation.glb")),
+            gltf: None,
+            bvh: Some(dir.join("animation.bvh")),
+            plot: Some(dir.join("fit.svg")),
+            dir: Some((dir, default)),
+        }
     }
 }
 
 fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
-    let explicit = a.report.is_some() || a.glb.is_some() || a.gltf.is_some() || a.bvh.is_some();
-    let (mut report_path, mut glb, gltf, mut bvh) = (a.report.clone(), a.glb.clone(), a.gltf.clone(), a.bvh.clone());
-    let mut default_dir = None;
-    if !explicit {
-        let dir = a.out_dir.clone().unwrap_or_else(|| PathBuf::from("kinsynth-out"));
-        report_path = Some(dir.join("skeleton.json"));
-        glb = Some(dir.join("animation.glb"));
-        bvh = Some(dir.join("animation.bvh"));
-        default_dir = Some(dir);
-    }
-    let kind = InputKind::of(&a.input);
+    let out = SolveOutputs::of(&a);
+    let kind = InputKind::of(&a.input)?;
     let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
     let map = match &a.capture.map {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
     };
-    progress(quiet, &format!("reading {}", a.input.display()));
+    let progress = Progress::new(!quiet);
+    progress.stage(&format!("reading {}", a.input.display()), None);
     let units = a.capture.input_units.map(|u| u.metres());
     let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.capture.markers.as_deref(), units)?;
-    progress(quiet, &format!("solving {} frames of {} segments", capture.frame_count, capture.segments.len()));
-    let opts = SolveOptions { reference_frame: a.reference_frame, frames_at_joints: kind == InputKind::Bvh };
+    print_notes(quiet, &notes);
+    if let Some((dir, true)) = &out.dir {
+        print_notes(quiet, &[format!("no output option given: writing into {}/", dir.display())]);
+    }
+    progress.stage(
+        &format!("solving {} frames of {} segments", capture.frame_count, topology.segments.len()),
+        Some(capture.frame_count as u64),
+    );
+    let opts = SolveOptions {
+        reference_frame: a.reference_frame,
+        frames_at_joints: kind == InputKind::Bvh,
+        diagnostics: out.plot.is_some(),
+        progress: progress.hook().map(|h| ProgressHook(std::sync::Arc::new(h))),
+    };
     let mut skeleton = solve(&capture, &topology, &opts)?;
     skeleton.notes = notes;
-    if let Some(dir) = &default_dir {
+    if let Some((dir, _)) = &out.dir {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     }
-    progress(quiet, "writing");
+    progress.stage("writing", None);
     let mut staged = Staged::new();
-    if let Some(p) = &report_path {
+    let mut written = Vec::new();
+    if let Some(p) = &out.report {
         let r = report::build(&skeleton);
         staged.write(p, |w| report::write(&r, w))?;
+        written.push(p.clone());
     }
     let opts = GltfOptions { mesh: !a.no_mesh };
-    if glb.is_some() || gltf.is_some() || bvh.is_some() {
+    if out.glb.is_some() || out.gltf.is_some() || out.bvh.is_some() {
         let rig = Rig::new(&skeleton);
-        if let Some(p) = &glb {
+        if let Some(p) = &out.glb {
             staged.write(p, |w| gltf::write_glb(&skeleton, &rig, opts, w))?;
+            written.push(p.clone());
         }
-        if let Some(p) = &gltf {
+        if let Some(p) = &out.gltf {
             let bin_path = p.with_extension("bin");
             let bin_name = bin_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             let (json, bin) = gltf::gltf_and_bin(&skeleton, &rig, opts, &uri_escape(&bin_name))
                 .map_err(|source| Error::Write { path: p.clone(), source })?;
             staged.write(p, |w| w.write_all(&json))?;
             staged.write(&bin_path, |w| w.write_all(&bin))?;
+            written.push(p.clone());
+            written.push(bin_path);
         }
-        if let Some(p) = &bvh {
+        if let Some(p) = &out.bvh {
             let units = match a.bvh_units {
                 BvhUnits::M => bvh::BvhUnits::Metres,
                 BvhUnits::Cm => bvh::BvhUnits::Centimetres,
             };
             staged.write(p, |w| bvh::write(&skeleton, &rig, units, w))?;
+            written.push(p.clone());
         }
     }
+    if let Some(p) = &out.plot {
+        let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        staged.write(p, |w| plot::write_svg(&skeleton, &title, w))?;
+        written.push(p.clone());
+    }
     staged.commit()?;
+    drop(progress);
     if !quiet {
-        for w in &skeleton.warnings {
-            eprintln!("warning: {w}");
+        for line in Summary::of(&skeleton).lines(&skeleton, &written) {
+            eprintln!("{line}");
         }
     }
     Ok(String::new())
@@ -123,8 +182,10 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
         gaps: a.gaps,
         range_deg: a.range_deg,
     };
-    progress(quiet, &format!("generating {} frames", a.frames));
+    let progress = Progress::new(!quiet);
+    progress.stage(&format!("generating {} frames", a.frames), None);
     let g = generate(&topology, &opts);
+    progress.stage("writing", None);
     let mut staged = Staged::new();
     staged.write(&a.out, |w| crate::input::pose_json::write_json(&g.capture, w))?;
     if let Some(t) = &a.truth {
@@ -140,7 +201,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
     };
-    let capture = match InputKind::of(&a.input) {
+    let capture = match InputKind::of(&a.input)? {
         InputKind::Bvh => {
             let mut file = crate::input::bvh::read(&a.input)?;
             file.units = a.capture.input_units.map(|u| u.metres());
@@ -155,11 +216,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
                 segments.extend(extra);
             }
             let c = crate::input::bvh::to_capture(&a.input, &file, &segments, &map)?;
-            if !quiet {
-                for n in &c.notes {
-                    eprintln!("note: {n}");
-                }
-            }
+            print_notes(quiet, &c.notes);
             c.capture
         }
         InputKind::C3d => {
@@ -172,11 +229,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
             let set = crate::input::c3d::MarkerSet::from_arg(set)?;
             let markers = crate::input::c3d::read_markers(&a.input)?;
             let (capture, notes) = crate::input::c3d::to_capture(&a.input, &markers, &set)?;
-            if !quiet {
-                for n in &notes {
-                    eprintln!("note: {n}");
-                }
-            }
+            print_notes(quiet, &notes);
             capture
         }
         InputKind::PoseFile => {

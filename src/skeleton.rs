@@ -97,12 +97,107 @@ pub struct Skeleton {
     pub root_poses: Vec<Option<Isometry3<f64>>>,
     /// Per segment (topology order), the overall fit.
     pub segment_fit: Vec<SegmentFit>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
     /// What reading the input established (a BVH's units and joint mapping, say).
     pub notes: Vec<String>,
+    /// Per-frame figures of the fit, for the fit plot; empty unless the solve asked for them.
+    pub diagnostics: Diagnostics,
+}
+
+/// What a warning is about, so that the summary can gather warnings of one kind in a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum WarningKind {
+    /// A joint never moved: placed at its child's origin.
+    Still,
+    /// Too few frames to fit a joint: placed at its child's origin.
+    TooFewFrames,
+    /// A hinge's captured motion also turns about other axes.
+    OffHinge,
+    /// A spherical centre is poorly determined.
+    LooseCentre,
+    /// A revolute axis is poorly determined.
+    LooseAxis,
+    /// Samples of a segment were left out as outliers.
+    Outliers,
+    /// A segment was not measured in some frames (gaps filled).
+    Gaps,
+    /// Frames that could not be solved at all.
+    Unsolved,
+    /// Anything else.
+    Other,
+}
+
+/// One thing a user should know about the solve: the full sentence for the report, and its
+/// subject and figure for a grouped line in the summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Warning {
+    pub kind: WarningKind,
+    /// The joint or segment it is about (empty where it is about the whole capture).
+    pub subject: String,
+    /// The figure that goes with the subject in a grouped line, e.g. `3.4°` or `12 frames`.
+    pub figure: String,
+    /// The whole sentence, as the report's `warnings` hold it.
+    pub text: String,
+}
+
+impl Warning {
+    pub fn new(kind: WarningKind, subject: &str, figure: impl Into<String>, text: impl Into<String>) -> Self {
+        Warning { kind, subject: subject.to_owned(), figure: figure.into(), text: text.into() }
+    }
+}
+
+impl std::ops::Deref for Warning {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.text
+    }
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// Per-frame figures of a solve, for the fit plot. Every outer vector is empty when the solve
+/// did not ask for them; otherwise each inner one holds one entry per frame.
+#[derive(Debug, Clone, Default)]
+pub struct Diagnostics {
+    /// Per joint: the distance between the joint point carried by the measured parent and by
+    /// the measured child pose, in metres; `None` where either was not measured.
+    pub joint_residual_m: Vec<Vec<Option<f32>>>,
+    /// Per joint (empty for a spherical joint): the angle by which the measured relative
+    /// rotation turns off the hinge axis, in degrees; `None` where either was not measured.
+    pub off_axis_deg: Vec<Vec<Option<f32>>>,
+    /// Per segment: the solved pose against the measured one, position in metres and
+    /// orientation in degrees; `None` where the sample was not used (missing or outlier).
+    pub segment_error: Vec<Vec<Option<(f32, f32)>>>,
+    /// Per segment: the sample was left out as an outlier.
+    pub outlier: Vec<Vec<bool>>,
+    /// Per segment: the segment was not measured.
+    pub missing: Vec<Vec<bool>>,
+}
+
+impl Diagnostics {
+    /// True when the solve kept no per-frame figures.
+    pub fn is_empty(&self) -> bool {
+        self.joint_residual_m.is_empty()
+    }
 }
 
 impl Skeleton {
+    /// The fit over all segments and frames: position RMS in metres and orientation RMS in
+    /// degrees, each sample weighted alike.
+    pub fn overall_fit(&self) -> (f64, f64) {
+        let (mut pos2, mut rot2, mut n) = (0.0, 0.0, 0usize);
+        for f in &self.segment_fit {
+            pos2 += f.position_rms_m.powi(2) * f.samples as f64;
+            rot2 += f.orientation_rms_deg.powi(2) * f.samples as f64;
+            n += f.samples;
+        }
+        if n == 0 { (0.0, 0.0) } else { ((pos2 / n as f64).sqrt(), (rot2 / n as f64).sqrt()) }
+    }
+
     /// World poses of every segment at `frame` (topology order), by forward kinematics from the
     /// root pose and the joints' relative rotations; `None` where the frame is unsolved.
     pub fn segment_poses(&self, frame: usize) -> Option<Vec<Isometry3<f64>>> {

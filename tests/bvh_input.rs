@@ -77,7 +77,7 @@ fn joint_errors(file: &str) -> (BTreeMap<String, f64>, Vec<String>) {
         }
         out.insert(j.name.clone(), (sum / p.len() as f64).sqrt());
     }
-    (out, sk.warnings)
+    (out, sk.warnings.into_iter().map(|w| w.text).collect())
 }
 
 #[test]

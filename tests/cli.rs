@@ -77,19 +77,19 @@ fn generate_solve_evaluate_end_to_end() {
 
 #[test]
 fn solve_without_output_options_writes_into_kinsynth_out() {
-    // And with only --out-dir, the same three files there.
+    // And with only --out-dir, the same four files there.
     let other = tempfile::tempdir().unwrap();
     assert_eq!(kinsynth(other.path(), &["generate", "--out", "p.json", "--frames", "30"]).code, 0);
     assert_eq!(kinsynth(other.path(), &["solve", "p.json", "--out-dir", "new/dir", "--quiet"]).code, 0);
     let mut names = common::files(&other.path().join("new/dir"));
     names.sort();
-    assert_eq!(names, ["animation.bvh", "animation.glb", "skeleton.json"].map(std::path::PathBuf::from));
+    assert_eq!(names, ["animation.bvh", "animation.glb", "fit.svg", "skeleton.json"].map(std::path::PathBuf::from));
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     assert_eq!(kinsynth(d, &["generate", "--out", "p.json", "--frames", "60"]).code, 0);
     let r = kinsynth(d, &["solve", "p.json", "--quiet"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    for f in ["skeleton.json", "animation.glb", "animation.bvh"] {
+    for f in ["skeleton.json", "animation.glb", "animation.bvh", "fit.svg"] {
         assert!(d.join("kinsynth-out").join(f).is_file(), "{f}");
     }
     assert!(r.stderr.is_empty(), "{}", r.stderr);

@@ -206,10 +206,31 @@ fn little_motion_is_named_in_the_warnings() {
     let topo = Topology::human();
     let g = capture(&topo, GenerateOptions { range_deg: Some(3.0), ..noisy(2) });
     let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
-    let loose_centre = sk.warnings.iter().filter(|w| w.contains("the centre is poorly determined")).count();
+    let loose: Vec<&str> =
+        sk.warnings.iter().filter(|w| w.contains("poorly determined")).map(|w| w.text.as_str()).collect();
+    let loose_centre = loose.iter().filter(|w| w.contains("the centre is poorly determined")).count();
     assert!(loose_centre >= 3, "{:?}", sk.warnings);
+    // ±3° explains the uncertainty, so the advice is to move more.
+    assert!(loose.iter().all(|w| w.ends_with("move the joint more")), "{loose:?}");
     // With the full range nothing is poorly determined.
     let g = capture(&topo, noisy(2));
     let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
     assert!(!sk.warnings.iter().any(|w| w.contains("poorly determined")), "{:?}", sk.warnings);
+}
+
+#[test]
+fn noise_not_range_is_blamed_when_the_range_is_wide() {
+    // Full range, but ten times the usual noise: whatever is poorly determined is so because
+    // of the noise, and the advice says that rather than "move the joint more".
+    let topo = Topology::human();
+    let g =
+        capture(&topo, GenerateOptions { seed: 2, noise_mm: 10.0, noise_deg: 5.0, frames: 120, ..Default::default() });
+    let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
+    let loose: Vec<&str> =
+        sk.warnings.iter().filter(|w| w.contains("poorly determined")).map(|w| w.text.as_str()).collect();
+    assert!(!loose.is_empty(), "{:?}", sk.warnings);
+    assert!(
+        loose.iter().all(|w| !w.contains("move the joint more") && (w.contains("noisy") || w.contains("scatter"))),
+        "{loose:?}"
+    );
 }

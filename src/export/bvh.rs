@@ -156,11 +156,11 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
     // Every joint's Euler order: hinges put their axis first.
     let mut order = vec![EulerOrder::ZXY; nn];
     for (i, n) in nodes.iter().enumerate() {
-        if let NodeKind::Joint(j) = n.kind {
-            if let JointKind::Revolute { axis_in_parent, .. } = &sk.joints[j].kind {
-                let parent_ref = rig.poses[sk.reference_frame][sk.joints[j].parent];
-                order[i] = EulerOrder::for_hinge(&(parent_ref.rotation * axis_in_parent));
-            }
+        if let NodeKind::Joint(j) = n.kind
+            && let JointKind::Revolute { axis_in_parent, .. } = &sk.joints[j].kind
+        {
+            let parent_ref = rig.poses[sk.reference_frame][sk.joints[j].parent];
+            order[i] = EulerOrder::for_hinge(&(parent_ref.rotation * axis_in_parent));
         }
     }
     let mut text = String::with_capacity(64 * nn + sk.frame_count * nn * 40);

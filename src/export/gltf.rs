@@ -28,7 +28,7 @@ struct Bin {
 
 impl Bin {
     fn view(&mut self, bytes: &[u8], target: Option<json::buffer::Target>) -> json::Index<json::buffer::View> {
-        while self.data.len() % 4 != 0 {
+        while !self.data.len().is_multiple_of(4) {
             self.data.push(0);
         }
         let offset = self.data.len();
@@ -321,7 +321,7 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
         extras: Default::default(),
     });
     root.scene = Some(json::Index::new(0));
-    while bin.data.len() % 4 != 0 {
+    while !bin.data.len().is_multiple_of(4) {
         bin.data.push(0);
     }
     root.buffers.push(json::Buffer {

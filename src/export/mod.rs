@@ -4,6 +4,7 @@
 
 pub mod bvh;
 pub mod gltf;
+pub mod plot;
 pub mod report;
 pub mod rig;
 

@@ -261,11 +261,8 @@ pub fn build(sk: &Skeleton) -> Report {
         })
         .collect();
     let mut fit = ReportFit::default();
-    let (mut pos2, mut rot2, mut n) = (0.0, 0.0, 0usize);
+    (fit.position_rms_m, fit.orientation_rms_deg) = sk.overall_fit();
     for (s, f) in sk.segment_fit.iter().enumerate() {
-        pos2 += f.position_rms_m.powi(2) * f.samples as f64;
-        rot2 += f.orientation_rms_deg.powi(2) * f.samples as f64;
-        n += f.samples;
         fit.segments.insert(
             topo.segments[s].clone(),
             ReportSegmentFit {
@@ -274,10 +271,6 @@ pub fn build(sk: &Skeleton) -> Report {
                 outliers: f.outliers,
             },
         );
-    }
-    if n > 0 {
-        fit.position_rms_m = (pos2 / n as f64).sqrt();
-        fit.orientation_rms_deg = (rot2 / n as f64).sqrt();
     }
     Report {
         format: "kinsynth-skeleton".into(),
@@ -292,7 +285,7 @@ pub fn build(sk: &Skeleton) -> Report {
         ends,
         chains,
         fit,
-        warnings: sk.warnings.clone(),
+        warnings: sk.warnings.iter().map(|w| w.text.clone()).collect(),
         notes: sk.notes.clone(),
     }
 }

@@ -59,14 +59,14 @@ impl MarkerSet {
             Error::input(path, Location::default().with_line(e.line()), format!("not a marker set: {e}"))
         })?;
         for (seg, m) in &set.segments {
-            if let SegmentMarkers::Cluster(c) = m {
-                if c.len() < 3 {
-                    return Err(Error::input(
-                        path,
-                        Location::segment(seg),
-                        format!("a cluster needs three or more markers, it has {}", c.len()),
-                    ));
-                }
+            if let SegmentMarkers::Cluster(c) = m
+                && c.len() < 3
+            {
+                return Err(Error::input(
+                    path,
+                    Location::segment(seg),
+                    format!("a cluster needs three or more markers, it has {}", c.len()),
+                ));
             }
         }
         Ok(set)

@@ -19,11 +19,23 @@ pub enum InputKind {
 }
 
 impl InputKind {
-    pub fn of(path: &Path) -> InputKind {
-        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
-            Some("bvh") => InputKind::Bvh,
-            Some("c3d") => InputKind::C3d,
-            _ => InputKind::PoseFile,
+    /// The extensions kinsynth reads, as the error for any other names them.
+    pub const ACCEPTED: &'static str = "a pose file (.json), a BVH capture (.bvh) or a C3D capture (.c3d)";
+
+    /// The kind of `path` from its extension (any case), or an error naming the accepted ones.
+    pub fn of(path: &Path) -> Result<InputKind> {
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("json") => Ok(InputKind::PoseFile),
+            Some("bvh") => Ok(InputKind::Bvh),
+            Some("c3d") => Ok(InputKind::C3d),
+            other => {
+                let what = match other {
+                    Some(e) => format!("unknown capture type \".{e}\""),
+                    None => "no extension to tell the capture type".to_owned(),
+                };
+                Err(Error::input(path, Location::default(), format!("{what}: kinsynth reads {}", Self::ACCEPTED)))
+            }
         }
     }
 
@@ -57,7 +69,7 @@ pub fn read_for(
     markers: Option<&str>,
     bvh_units: Option<f64>,
 ) -> Result<(Capture, Vec<String>)> {
-    match InputKind::of(path) {
+    match InputKind::of(path)? {
         InputKind::PoseFile => Ok((pose_json::read(path)?, Vec::new())),
         InputKind::Bvh => {
             let mut file = bvh::read(path)?;
@@ -80,6 +92,6 @@ pub fn read_for(
 
 /// Reads any supported capture file, chosen by its extension, for its default topology.
 pub fn read_capture(path: &Path) -> Result<Capture> {
-    let topo = Topology::from_arg(InputKind::of(path).default_topology())?;
+    let topo = Topology::from_arg(InputKind::of(path)?.default_topology())?;
     read_for(path, &topo, &BTreeMap::new(), Some("art-human"), None).map(|(c, _)| c)
 }

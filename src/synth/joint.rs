@@ -18,7 +18,7 @@
 
 use super::noise::Noise;
 use super::screw::{nearest_point_to_lines, principal_direction, screw_of};
-use crate::skeleton::JointKind;
+use crate::skeleton::{JointKind, Warning, WarningKind};
 use nalgebra::{Isometry3, Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Unit, UnitQuaternion, Vector3, Vector6};
 
 /// The measured poses of a joint's parent and child in the frames where both exist.
@@ -62,7 +62,7 @@ pub struct JointFit {
     /// Revolute: the motion itself fixed the point along the axis (it turns about other axes).
     /// Spherical: always true, unless the joint never moved.
     pub point_from_motion: bool,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Warning>,
 }
 
 /// Below this rotation range a joint counts as never moved.
@@ -71,6 +71,10 @@ const STILL_DEG: f64 = 0.5;
 const LOOSE_AXIS_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// A centre whose standard error exceeds this gets a warning.
 const LOOSE_CENTRE_M: f64 = 0.005;
+/// A rotation range that any joint worth fitting reaches; a loose estimate whose uncertainty
+/// would fall within bounds at this range is blamed on the range ("move the joint more"),
+/// otherwise on the noise.
+const GOOD_RANGE_DEG: f64 = 60.0;
 
 impl JointFit {
     /// The frames of `s` whose sample this fit rejects (zero Tukey weight): the point carried
@@ -323,13 +327,30 @@ pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: No
     let centre_sigma = (var_res / lambda_min).sqrt();
     if range < STILL_DEG {
         (u, v) = still_joint(s, &w);
-        warnings.push(format!(
-            "{name}: the joint never moved (rotation range {range:.2} degrees): it is placed at the origin of segment {child_name}"
+        warnings.push(Warning::new(
+            WarningKind::Still,
+            name,
+            format!("{range:.2}°"),
+            format!(
+                "{name}: the joint never moved (rotation range {range:.2} degrees): it is placed at the origin of segment {child_name}"
+            ),
         ));
     } else if centre_sigma > LOOSE_CENTRE_M && wsum > 6.0 {
-        warnings.push(format!(
-            "{name}: the centre is poorly determined (uncertainty {:.1} mm, rotation range {range:.0} degrees); move the joint more",
-            centre_sigma * 1e3
+        // The centre's uncertainty falls as the square of the range of motion.
+        let at_good_range = centre_sigma * (range / GOOD_RANGE_DEG).min(1.0).powi(2);
+        let why = if at_good_range <= LOOSE_CENTRE_M {
+            "move the joint more".to_owned()
+        } else {
+            format!("the segment poses are too noisy to fix it better (residual RMS {:.1} mm)", rms(&r, &w) * 1e3)
+        };
+        warnings.push(Warning::new(
+            WarningKind::LooseCentre,
+            name,
+            format!("{:.1} mm", centre_sigma * 1e3),
+            format!(
+                "{name}: the centre is poorly determined (uncertainty {:.1} mm, rotation range {range:.0} degrees); {why}",
+                centre_sigma * 1e3
+            ),
         ));
     }
     JointFit {
@@ -366,11 +387,21 @@ pub fn at_child_origin(name: &str, child_name: &str, s: &JointSamples, kind: cra
         scales: (f64::INFINITY, None),
         fixed: true,
         point_from_motion: false,
-        warnings: vec![format!(
-            "{name}: only {} frames, too few to fit the joint; it is placed at the origin of segment {child_name}",
-            s.frames.len()
+        warnings: vec![Warning::new(
+            WarningKind::TooFewFrames,
+            name,
+            plural_frames(s.frames.len()),
+            format!(
+                "{name}: only {}, too few to fit the joint; it is placed at the origin of segment {child_name}",
+                plural_frames(s.frames.len())
+            ),
         )],
     }
+}
+
+/// `1 frame`, `3 frames`.
+fn plural_frames(n: usize) -> String {
+    if n == 1 { "1 frame".to_owned() } else { format!("{n} frames") }
 }
 
 /// The twist angle of `q` about the unit `axis` (swing-twist decomposition), in (−π, π].
@@ -541,9 +572,14 @@ pub fn fit_revolute(
         v += s_along * a_c;
     }
     if excess_off > 3f64.to_radians() {
-        warnings.push(format!(
-            "{name}: the capture also turns about other axes (RMS {:.1} degrees off the hinge); a revolute joint cannot follow it",
-            off_rms.to_degrees()
+        warnings.push(Warning::new(
+            WarningKind::OffHinge,
+            name,
+            format!("{:.1}°", off_rms.to_degrees()),
+            format!(
+                "{name}: the capture also turns about other axes (RMS {:.1} degrees off the hinge); a revolute joint cannot follow it",
+                off_rms.to_degrees()
+            ),
         ));
     }
 
@@ -560,17 +596,37 @@ pub fn fit_revolute(
         let a_c = Vector3::x();
         let a_p = q * a_c;
         kind = JointKind::Revolute { axis_in_parent: a_p, axis_in_child: a_c, zero_rotation: q };
-        warnings.push(format!(
-            "{name}: the joint never moved (flexion range {range:.2} degrees): it is placed at the origin of segment {child_name} with the axis along that segment's x axis"
+        warnings.push(Warning::new(
+            WarningKind::Still,
+            name,
+            format!("{range:.2}°"),
+            format!(
+                "{name}: the joint never moved (flexion range {range:.2} degrees): it is placed at the origin of segment {child_name} with the axis along that segment's x axis"
+            ),
         ));
     } else {
         // The axis tilts by about the off-axis noise over the flexion range, per √frames.
         let inliers = inlier_angles.len().max(1) as f64;
         let axis_sigma = off_rms / (range.to_radians() * inliers.sqrt());
         if axis_sigma > LOOSE_AXIS_RAD {
-            warnings.push(format!(
-                "{name}: the axis is poorly determined (flexion range {range:.0} degrees, uncertainty {:.1} degrees); move the joint more",
-                axis_sigma.to_degrees()
+            // The axis's uncertainty falls in proportion to the flexion range.
+            let at_good_range = axis_sigma * (range / GOOD_RANGE_DEG).min(1.0);
+            let why = if at_good_range <= LOOSE_AXIS_RAD {
+                "move the joint more".to_owned()
+            } else {
+                format!(
+                    "the captured rotations scatter too much about the axis to fix it better (RMS {:.1} degrees)",
+                    off_rms.to_degrees()
+                )
+            };
+            warnings.push(Warning::new(
+                WarningKind::LooseAxis,
+                name,
+                format!("{:.1}°", axis_sigma.to_degrees()),
+                format!(
+                    "{name}: the axis is poorly determined (flexion range {range:.0} degrees, uncertainty {:.1} degrees); {why}",
+                    axis_sigma.to_degrees()
+                ),
             ));
         }
     }

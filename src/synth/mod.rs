@@ -18,7 +18,7 @@ pub mod screw;
 
 use crate::capture::Capture;
 use crate::error::{Error, Location, Result};
-use crate::skeleton::{JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint};
+use crate::skeleton::{Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, Warning, WarningKind};
 use crate::topology::{JointType, Topology};
 use frames::{FrameSolver, FrameState, JointGeometry};
 use joint::JointSamples;
@@ -45,6 +45,20 @@ pub struct SolveOptions {
     /// too short to determine it is put at its child's origin, with a warning, rather than
     /// being an error.
     pub frames_at_joints: bool,
+    /// Keep the per-frame figures of the fit ([`Diagnostics`]) for the fit plot.
+    pub diagnostics: bool,
+    /// Told the number of frames solved so far while the frames are solved.
+    pub progress: Option<ProgressHook>,
+}
+
+/// A callback for progress, called from the solving thread with the steps done.
+#[derive(Clone)]
+pub struct ProgressHook(pub std::sync::Arc<dyn Fn(u64) + Send + Sync>);
+
+impl std::fmt::Debug for ProgressHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ProgressHook")
+    }
 }
 
 /// Samples a joint needs at the least: a spherical centre is fixed by two displacements with
@@ -177,14 +191,16 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     let mut geom = geom;
     let flagged = joint_flags(&fits, nf);
     let jumps = jump_flags(&meas, &flagged, topo.joints.len());
-    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
+    let input =
+        FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1, progress: None };
     // A BVH's segment frames are its joints' own frames, known to the sample: refining them
     // through a model that cannot follow it (spines of several joints, 3-DOF elbows) would
     // only move them. Refinement is for noisy marker and tracker frames.
     if !opts.frames_at_joints {
         refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
     }
-    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1 };
+    let progress = opts.progress.as_ref().map(|p| &*p.0 as &(dyn Fn(u64) + Sync));
+    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1, progress };
     let mut motion = solve_frames(topo, &geom, &input);
 
     // Segment fit statistics and warnings on gaps and outliers.
@@ -209,32 +225,48 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         }
         let outliers: Vec<usize> = (0..nf).filter(|&f| motion.outlier[s][f]).collect();
         fit.outliers = outliers.len();
+        let name = &topo.segments[s];
         if !outliers.is_empty() {
-            warnings.push(format!(
-                "{}: {} treated as outliers and left out (frames {})",
-                topo.segments[s],
+            let (what, frames) = match outliers.len() {
+                1 => ("1 sample treated as an outlier".to_owned(), "frame"),
+                n => (format!("{n} samples treated as outliers"), "frames"),
+            };
+            warnings.push(Warning::new(
+                WarningKind::Outliers,
+                name,
                 plural(outliers.len(), "sample"),
-                frame_ranges(&outliers, 6)
+                format!("{name}: {what} and left out ({frames} {})", frame_ranges(&outliers, 6)),
             ));
         }
         let missing: Vec<usize> = (0..nf).filter(|&f| meas[s][f].is_none()).collect();
         if !missing.is_empty() {
-            warnings.push(format!(
-                "{}: not measured in {} ({}); filled from the rest of the skeleton and by interpolation",
-                topo.segments[s],
+            warnings.push(Warning::new(
+                WarningKind::Gaps,
+                name,
                 plural(missing.len(), "frame"),
-                frame_ranges(&missing, 6)
+                format!(
+                    "{name}: not measured in {} ({}); filled from the rest of the skeleton and by interpolation",
+                    plural(missing.len(), "frame"),
+                    frame_ranges(&missing, 6)
+                ),
             ));
         }
     }
     let unsolved: Vec<usize> = (0..nf).filter(|&f| motion.root[f].is_none()).collect();
     if !unsolved.is_empty() {
-        warnings.push(format!(
-            "{} could not be solved: no segment measured ({})",
+        let verb = if unsolved.len() == 1 { "was" } else { "were" };
+        warnings.push(Warning::new(
+            WarningKind::Unsolved,
+            "",
             plural(unsolved.len(), "frame"),
-            frame_ranges(&unsolved, 6)
+            format!(
+                "{} could not be solved: no segment {verb} measured ({})",
+                plural(unsolved.len(), "frame"),
+                frame_ranges(&unsolved, 6)
+            ),
         ));
     }
+    let diagnostics = if opts.diagnostics { diagnostics(topo, &geom, &meas, &motion) } else { Diagnostics::default() };
 
     let joints: Vec<SolvedJoint> = topo
         .joints
@@ -276,7 +308,68 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         segment_fit,
         warnings,
         notes: Vec::new(),
+        diagnostics,
     })
+}
+
+/// The per-frame figures of the fit: each joint's disagreement between its measured
+/// segments, each hinge's turn off its axis, each segment's solved-against-measured error.
+fn diagnostics(
+    topo: &Topology,
+    geom: &[JointGeometry],
+    meas: &[&[Option<Isometry3<f64>>]],
+    motion: &frames::Motion,
+) -> Diagnostics {
+    let nf = meas.first().map_or(0, |m| m.len());
+    let ns = topo.segments.len();
+    let mut joint_residual_m = Vec::with_capacity(topo.joints.len());
+    let mut off_axis_deg = Vec::with_capacity(topo.joints.len());
+    for (tj, g) in topo.joints.iter().zip(geom) {
+        let pairs = (0..nf).map(|f| meas[tj.parent][f].as_ref().zip(meas[tj.child][f].as_ref()));
+        joint_residual_m.push(
+            pairs
+                .clone()
+                .map(|pc| {
+                    pc.map(|(p, c)| {
+                        ((p * nalgebra::Point3::from(g.u)) - (c * nalgebra::Point3::from(g.v))).norm() as f32
+                    })
+                })
+                .collect(),
+        );
+        off_axis_deg.push(match &g.kind {
+            JointKind::Spherical => Vec::new(),
+            JointKind::Revolute { axis_in_parent, zero_rotation, .. } => pairs
+                .map(|pc| {
+                    pc.map(|(p, c)| {
+                        let q = p.rotation.inverse() * c.rotation * zero_rotation.inverse();
+                        let twist = joint::twist_about(&q, axis_in_parent);
+                        let hinge =
+                            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), twist);
+                        (hinge.inverse() * q).angle().to_degrees() as f32
+                    })
+                })
+                .collect(),
+        });
+    }
+    let segment_error = (0..ns)
+        .map(|s| {
+            (0..nf)
+                .map(|f| {
+                    motion.used[s][f].then(|| {
+                        let (dp, dr) = motion.errors[f * ns + s];
+                        (dp as f32, dr.to_degrees() as f32)
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    Diagnostics {
+        joint_residual_m,
+        off_axis_deg,
+        segment_error,
+        outlier: motion.outlier.clone(),
+        missing: meas.iter().map(|m| m.iter().map(Option::is_none).collect()).collect(),
+    }
 }
 
 /// A state to start from before any frame was solved: each joint's first measured relative
@@ -333,6 +426,8 @@ pub(crate) struct FrameInput<'a> {
     pub jumps: &'a [bool],
     /// Capture frames between consecutive frames here (1, or the stride of a subsample).
     pub frame_step: usize,
+    /// Told the number of frames solved so far.
+    pub progress: Option<&'a (dyn Fn(u64) + Sync)>,
 }
 
 /// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f,
@@ -352,7 +447,7 @@ fn jump_flags(meas: &[&[Option<Isometry3<f64>>]], flagged: &[bool], nj: usize) -
 
 /// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
 pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &FrameInput) -> frames::Motion {
-    let FrameInput { meas, noise, flagged, jumps, frame_step } = *input;
+    let FrameInput { meas, noise, flagged, jumps, frame_step, progress } = *input;
     let nf = meas[0].len();
     let ns = topo.segments.len();
     let nj = topo.joints.len();
@@ -384,6 +479,11 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         }
     };
     for f in 0..nf {
+        if let Some(tell) = progress
+            && f % 256 == 0
+        {
+            tell(f as u64);
+        }
         for s in 0..ns {
             frame_meas[s] = meas[s][f];
             measured[s] = frame_meas[s].is_some();

@@ -86,7 +86,14 @@ pub(crate) fn refine_points(
     let subtree: Vec<Vec<usize>> =
         (0..nj).map(|j| (0..ns).filter(|&s| topo.path_to(s).contains(&j)).collect()).collect();
     let w2: Vec<f64> = noise.iter().map(|n| n.translation_m.powi(-2)).collect();
-    let sub_input = FrameInput { meas: &sub_refs, noise, flagged: &sub_flags, jumps: &sub_jumps, frame_step: stride };
+    let sub_input = FrameInput {
+        meas: &sub_refs,
+        noise,
+        flagged: &sub_flags,
+        jumps: &sub_jumps,
+        frame_step: stride,
+        progress: None,
+    };
     let mut motion: Option<super::frames::Motion> = None;
     for _ in 0..rounds {
         // The first round solves the frames from scratch (glitches, gaps and all); later ones

@@ -143,12 +143,14 @@ def test_manifest_declares_an_extension():
 
 
 def test_addon_installs_and_runs_as_an_extension(capture, tmp_path):
-    """Packaged with its manifest and installed through Blender's extension system (in a
-    separate Blender with its own user folder), the add-on registers and imports a capture."""
+    """Packaged by scripts/package-addon (the README's way) and installed through Blender's
+    extension system (in a separate Blender with its own user folder), the add-on registers
+    and imports a capture."""
     package = tmp_path / "kinsynth.zip"
-    with zipfile.ZipFile(package, "w") as z:
-        for name in ("blender_manifest.toml", "__init__.py"):
-            z.write(REPO / "blender_addon" / name, name)
+    made = subprocess.run([str(REPO / "scripts" / "package-addon"), str(package)], capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    with zipfile.ZipFile(package) as z:
+        assert sorted(z.namelist()) == ["__init__.py", "blender_manifest.toml"], z.namelist()
     script = f"""
 import bpy
 bpy.ops.wm.read_factory_settings(use_empty=True)
