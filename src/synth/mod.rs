@@ -96,6 +96,20 @@ pub fn frame_ranges(frames: &[usize], max: usize) -> String {
     s
 }
 
+/// The warning for a segment's samples left out as outliers in `frames`.
+fn outlier_warning(segment: &str, frames: &[usize]) -> Warning {
+    let (what, which) = match frames.len() {
+        1 => ("1 sample treated as an outlier".to_owned(), "frame"),
+        n => (format!("{n} samples treated as outliers"), "frames"),
+    };
+    Warning::new(
+        WarningKind::Outliers,
+        segment,
+        plural(frames.len(), "sample"),
+        format!("{segment}: {what} and left out ({which} {})", frame_ranges(frames, 6)),
+    )
+}
+
 /// Solves the skeleton of `topo` from `capture`.
 pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<Skeleton> {
     let path = &capture.source;
@@ -227,16 +241,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         fit.outliers = outliers.len();
         let name = &topo.segments[s];
         if !outliers.is_empty() {
-            let (what, frames) = match outliers.len() {
-                1 => ("1 sample treated as an outlier".to_owned(), "frame"),
-                n => (format!("{n} samples treated as outliers"), "frames"),
-            };
-            warnings.push(Warning::new(
-                WarningKind::Outliers,
-                name,
-                plural(outliers.len(), "sample"),
-                format!("{name}: {what} and left out ({frames} {})", frame_ranges(&outliers, 6)),
-            ));
+            warnings.push(outlier_warning(name, &outliers));
         }
         let missing: Vec<usize> = (0..nf).filter(|&f| meas[s][f].is_none()).collect();
         if !missing.is_empty() {
@@ -702,5 +707,20 @@ fn fill_unobserved(geom: &[JointGeometry], motion: &mut frames::Motion) {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outlier_warnings_agree_in_number() {
+        assert_eq!(outlier_warning("head", &[7]).text, "head: 1 sample treated as an outlier and left out (frame 7)");
+        assert_eq!(
+            outlier_warning("head", &[3, 4, 5, 9]).text,
+            "head: 4 samples treated as outliers and left out (frames 3–5, 9)"
+        );
+        assert_eq!(outlier_warning("head", &[7]).figure, "1 sample");
     }
 }
