@@ -27,12 +27,16 @@ fn each_kind_of_outside_reference_is_caught() {
     let d = dir.path();
     std::fs::create_dir_all(d.join("tests")).unwrap();
     std::fs::write(d.join("docs.md"), "[ok](tests/a.rs) and [gone](missing.md)\n").unwrap();
-    std::fs::write(d.join("tests/a.rs"), "let p = \"../../shared/data/x.bvh\";\nlet q = \"../tests/a.rs\";\n").unwrap();
-    std::fs::write(d.join("b.sh"), "cat /work/main/README.md\n").unwrap();
+    // Built from parts, so that this file does not itself point outside.
+    let climb = ["..", "..", "shared"].join("/");
+    let machine = ["", "work", "main"].join("/");
+    std::fs::write(d.join("tests/a.rs"), format!("let p = \"{climb}/data/x.bvh\";\nlet q = \"../tests/a.rs\";\n"))
+        .unwrap();
+    std::fs::write(d.join("b.sh"), format!("cat {machine}/README.md\n")).unwrap();
     let (code, stderr) = check(Some(d));
     assert_eq!(code, 1, "{stderr}");
     assert!(stderr.contains("docs.md:1: a link to a file the repository does not have: missing.md"), "{stderr}");
-    assert!(stderr.contains("tests/a.rs:1: points outside the repository: ../../shared"), "{stderr}");
+    assert!(stderr.contains(&format!("tests/a.rs:1: points outside the repository: {climb}")), "{stderr}");
     assert!(!stderr.contains("tests/a.rs:2"), "a path that stays inside is fine: {stderr}");
     assert!(stderr.contains("b.sh:1: an absolute path of a development machine"), "{stderr}");
     assert!(stderr.contains("3 reference(s) outside the repository"), "{stderr}");
