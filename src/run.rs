@@ -75,6 +75,7 @@ impl SolveOutputs {
 
 fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let out = SolveOutputs::of(&a);
+    check_solve_outputs(&a, &out)?;
     let kind = InputKind::of(&a.input)?;
     let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
     let map = match &a.capture.map {
@@ -153,6 +154,31 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     Ok(String::new())
 }
 
+/// SPEC: outputs that would destroy an input or each other are usage errors, before reading.
+fn check_solve_outputs(a: &SolveArgs, out: &SolveOutputs) -> Result<()> {
+    let paths = [
+        ("--report", &out.report),
+        ("--glb", &out.glb),
+        ("--gltf", &out.gltf),
+        ("--bvh", &out.bvh),
+        ("--plot", &out.plot),
+    ];
+    let mut outs: Vec<(&str, PathBuf)> =
+        paths.iter().filter_map(|(f, p)| p.as_ref().map(|p| (*f, p.clone()))).collect();
+    if let Some(g) = &out.gltf {
+        if crate::export::outputs::is_stdout(g) {
+            return Err(Error::Usage("--gltf writes a .gltf and a .bin; use --glb - for standard output".into()));
+        }
+        outs.push(("--gltf's buffer", g.with_extension("bin")));
+    }
+    let mut inputs = vec![a.input.clone()];
+    inputs.extend(a.topology.iter().chain(&a.capture.markers).map(PathBuf::from));
+    inputs.extend(a.capture.map.iter().cloned());
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let outs: Vec<(&str, &std::path::Path)> = outs.iter().map(|(f, p)| (*f, p.as_path())).collect();
+    crate::export::outputs::check(&inputs, &outs)
+}
+
 /// A file name as a relative URI: everything but unreserved characters percent-encoded.
 fn uri_escape(name: &str) -> String {
     name.bytes()
@@ -171,6 +197,11 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
     check(a.noise_deg.is_finite() && a.noise_deg >= 0.0, "--noise-deg must be zero or more")?;
     check((0.0..=1.0).contains(&a.outliers), "--outliers must be a fraction between 0 and 1")?;
     check(a.range_deg.is_none_or(|r| r.is_finite() && r > 0.0), "--range-deg must be a positive number")?;
+    let outs: Vec<(&str, &std::path::Path)> = [("--out", Some(&a.out)), ("--truth", a.truth.as_ref())]
+        .into_iter()
+        .filter_map(|(f, p)| Some((f, p?.as_path())))
+        .collect();
+    crate::export::outputs::check(&[std::path::Path::new(&a.topology)], &outs)?;
     let topology = Topology::from_arg(&a.topology)?;
     let opts = GenerateOptions {
         frames: a.frames,
@@ -197,6 +228,10 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
 }
 
 fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
+    let mut inputs = vec![a.input.clone()];
+    inputs.extend(a.capture.markers.iter().map(PathBuf::from).chain(a.capture.map.iter().cloned()));
+    let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
+    crate::export::outputs::check(&inputs, &[("--out", &a.out)])?;
     let map = match &a.capture.map {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
@@ -240,6 +275,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
             ));
         }
     };
+    capture.validate()?;
     let mut staged = Staged::new();
     staged.write(&a.out, |w| crate::input::pose_json::write_json(&capture, w))?;
     staged.commit()?;

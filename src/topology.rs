@@ -1,6 +1,7 @@
 //! The joint tree: segments connected by spherical and revolute joints, with the built-in
 //! skeletons `human` (the seed's five chains from the chest) and `human-pelvis`.
 
+use crate::capture::MAX_COORDINATE_M;
 use crate::error::{Error, Location, Result};
 use nalgebra::Vector3;
 use serde_json::Value;
@@ -122,7 +123,9 @@ impl Topology {
     /// Reads a topology file: `{ "root": ..., "joints": [ {name, type, parent, child}, ... ] }`.
     pub fn read(path: &Path) -> Result<Topology> {
         let text = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
-        let value: Value = serde_json::from_slice(&text)
+        // A UTF-8 byte-order mark (Windows editors write one) is not part of the JSON.
+        let text = text.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(&text);
+        let value: Value = serde_json::from_slice(text)
             .map_err(|e| Error::input(path, Location::default().with_line(e.line()), format!("not valid JSON: {e}")))?;
         Self::from_json(path, &value)
     }
@@ -323,7 +326,7 @@ fn check_name(name: &str) -> std::result::Result<(), String> {
         return Err("is empty".into());
     }
     if name.len() > 63 {
-        return Err(format!("\"{}…\" is {} bytes long, at most 63 are allowed", &name[..20], name.len()));
+        return Err(format!("is {} bytes long, at most 63 are allowed", name.len()));
     }
     if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
         return Err(format!("\"{name}\" holds '{c}': only letters, digits and _ are allowed"));
@@ -335,7 +338,12 @@ fn parse_point(path: &Path, field: &str, v: &Value) -> Result<Vector3<f64>> {
     let a = v.as_array().filter(|a| a.len() == 3);
     let nums: Option<Vec<f64>> = a.map(|a| a.iter().filter_map(Value::as_f64).collect());
     match nums {
-        Some(n) if n.len() == 3 && n.iter().all(|x| x.is_finite()) => Ok(Vector3::new(n[0], n[1], n[2])),
+        Some(n) if n.len() == 3 && n.iter().all(|x| x.abs() <= MAX_COORDINATE_M) => Ok(Vector3::new(n[0], n[1], n[2])),
+        Some(n) if n.len() == 3 => Err(Error::input(
+            path,
+            Location::field(field),
+            format!("is more than {MAX_COORDINATE_M:e} m from the segment's origin"),
+        )),
         _ => Err(Error::input(path, Location::field(field), "is not a point [x, y, z] of three numbers")),
     }
 }
@@ -381,5 +389,24 @@ mod tests {
             {"name": "j2", "type": "revolute", "parent": "a", "child": "b"}]});
         let e = Topology::from_json(Path::new("t.json"), &two).unwrap_err().to_string();
         assert!(e.contains("two parents"), "{e}");
+    }
+
+    /// Regression: a long name with a multi-byte character across byte 20 panicked while the
+    /// error message was being cut.
+    #[test]
+    fn a_long_name_with_multibyte_characters_is_an_error() {
+        let name = format!("{}{}", "a".repeat(19), "é".repeat(30));
+        let t = serde_json::json!({"root": "chest", "joints": [
+            {"name": "j", "type": "spherical", "parent": "chest", "child": name}]});
+        let e = Topology::from_json(Path::new("t.json"), &t).unwrap_err().to_string();
+        assert!(e.contains("bytes long"), "{e}");
+    }
+
+    #[test]
+    fn an_end_point_far_away_is_an_error() {
+        let t = serde_json::json!({"root": "a", "joints": [
+            {"name": "j", "type": "spherical", "parent": "a", "child": "b", "end": [1e308, 0, 0]}]});
+        let e = Topology::from_json(Path::new("t.json"), &t).unwrap_err().to_string();
+        assert!(e.contains("joints[0].end") && e.contains("from the segment's origin"), "{e}");
     }
 }

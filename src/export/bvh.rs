@@ -8,6 +8,7 @@
 //! hand it a skeleton would be to format and re-parse the whole file, rounding the motion to
 //! f32 on the way. The tests read our files back with `bvh_anim`'s reader instead.
 
+use super::finite::check_f64s;
 use super::rig::{NodeKind, Rig, RigNode};
 use crate::skeleton::{JointKind, Skeleton};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -142,7 +143,20 @@ fn push_vec(out: &mut String, v: &Vector3<f64>, scale: f64) {
     let _ = write!(out, "{:.9} {:.9} {:.9}", v.x * scale, v.y * scale, v.z * scale);
 }
 
-/// Writes the BVH of `sk`.
+/// Fails when an OFFSET of the hierarchy text or the frame time is not a finite number.
+fn check_hierarchy(text: &str, frame_time: f64) -> std::io::Result<()> {
+    check_f64s(&[frame_time], "BVH frame time")?;
+    for line in text.lines() {
+        let mut t = line.split_whitespace();
+        if t.next() == Some("OFFSET") {
+            let v: Vec<f64> = t.map(|x| x.parse::<f64>().unwrap_or(f64::NAN)).collect();
+            check_f64s(&v, "BVH hierarchy")?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes the BVH of `sk`; fails rather than write a non-finite number.
 pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::Write) -> std::io::Result<()> {
     let scale = units.scale();
     let nodes = &rig.nodes;
@@ -170,6 +184,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
     h.emit(0, 0);
     let channel_nodes = h.channel_nodes;
     let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {:.12}\n", sk.frame_count, 1.0 / sk.frame_rate);
+    check_hierarchy(&text, 1.0 / sk.frame_rate)?;
     out.write_all(text.as_bytes())?;
 
     // Each segment's rotation since the reference frame, relative to its parent's.
@@ -198,6 +213,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
                 }
             }
             previous[i] = a;
+            check_f64s(a.iter().chain(poses[0].translation.vector.iter()), "BVH motion")?;
             let _ = write!(line, "{:.6} {:.6} {:.6}", a[0].to_degrees(), a[1].to_degrees(), a[2].to_degrees());
             line.push(if k + 1 == channel_nodes.len() { '\n' } else { ' ' });
         }

@@ -24,9 +24,17 @@ pub struct GltfOptions {
 struct Bin {
     data: Vec<u8>,
     views: Vec<json::buffer::View>,
+    /// Some float put in the buffer was NaN or infinite.
+    non_finite: bool,
 }
 
 impl Bin {
+    /// A view of `values` as little-endian f32, noting any that is not finite.
+    fn floats(&mut self, values: &[f32], target: Option<json::buffer::Target>) -> json::Index<json::buffer::View> {
+        self.non_finite |= !values.iter().all(|v| v.is_finite());
+        self.view(&f32_bytes(values), target)
+    }
+
     fn view(&mut self, bytes: &[u8], target: Option<json::buffer::Target>) -> json::Index<json::buffer::View> {
         while !self.data.len().is_multiple_of(4) {
             self.data.push(0);
@@ -134,10 +142,16 @@ fn bone_shape(length: f64) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
 
 /// Builds the document and its binary buffer. `uri` names the buffer file for `.gltf`
 /// output (`None` for `.glb`, where it is embedded).
-pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -> (json::Root, Vec<u8>) {
+/// Fails rather than return a buffer or JSON holding a non-finite number.
+pub fn build(
+    sk: &Skeleton,
+    rig: &Rig,
+    opts: GltfOptions,
+    uri: Option<String>,
+) -> std::io::Result<(json::Root, Vec<u8>)> {
     let nf = sk.frame_count;
     let nn = rig.nodes.len();
-    let mut bin = Bin { data: Vec::new(), views: Vec::new() };
+    let mut bin = Bin { data: Vec::new(), views: Vec::new(), non_finite: false };
     let mut root = json::Root {
         asset: json::Asset {
             generator: Some(format!("kinsynth {}", env!("CARGO_PKG_VERSION"))),
@@ -198,13 +212,13 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
         }
     }
     use json::accessor::{ComponentType as C, Type as T};
-    let time_view = bin.view(&f32_bytes(&times), None);
+    let time_view = bin.floats(&times, None);
     root.accessors.push(accessor(time_view, nf, C::F32, T::Scalar, Some(bounds(&times, 1))));
     let time_acc = json::Index::new(root.accessors.len() as u32 - 1);
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
     let mut channel = |root: &mut json::Root, bin: &mut Bin, node: usize, data: &[f32], kind: T, path| {
-        let view = bin.view(&f32_bytes(data), None);
+        let view = bin.floats(data, None);
         root.accessors.push(accessor(view, nf, C::F32, kind, None));
         samplers.push(json::animation::Sampler {
             input: time_acc,
@@ -245,7 +259,7 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
             m.as_slice().iter().map(|&x| x as f32).collect::<Vec<f32>>()
         })
         .collect();
-    let ibm_view = bin.view(&f32_bytes(&ibm), None);
+    let ibm_view = bin.floats(&ibm, None);
     root.accessors.push(accessor(ibm_view, nn, C::F32, T::Mat4, None));
     root.skins.push(json::Skin {
         inverse_bind_matrices: Some(json::Index::new(root.accessors.len() as u32 - 1)),
@@ -277,14 +291,14 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
         }
         let count = pos.len() / 3;
         let mut attributes = BTreeMap::new();
-        let view = bin.view(&f32_bytes(&pos), Some(json::buffer::Target::ArrayBuffer));
+        let view = bin.floats(&pos, Some(json::buffer::Target::ArrayBuffer));
         root.accessors.push(accessor(view, count, C::F32, T::Vec3, Some(bounds(&pos, 3))));
         attributes.insert(Valid(json::mesh::Semantic::Positions), json::Index::new(root.accessors.len() as u32 - 1));
         let joint_bytes: Vec<u8> = joints.iter().flat_map(|j| j.to_le_bytes()).collect();
         let view = bin.view(&joint_bytes, Some(json::buffer::Target::ArrayBuffer));
         root.accessors.push(accessor(view, count, C::U16, T::Vec4, None));
         attributes.insert(Valid(json::mesh::Semantic::Joints(0)), json::Index::new(root.accessors.len() as u32 - 1));
-        let view = bin.view(&f32_bytes(&weights), Some(json::buffer::Target::ArrayBuffer));
+        let view = bin.floats(&weights, Some(json::buffer::Target::ArrayBuffer));
         root.accessors.push(accessor(view, count, C::F32, T::Vec4, None));
         attributes.insert(Valid(json::mesh::Semantic::Weights(0)), json::Index::new(root.accessors.len() as u32 - 1));
         let idx_bytes: Vec<u8> = idx.iter().flat_map(|i| i.to_le_bytes()).collect();
@@ -332,12 +346,16 @@ pub fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -
         extras: Default::default(),
     });
     root.buffer_views = bin.views;
-    (root, bin.data)
+    if bin.non_finite {
+        return Err(super::finite::non_finite_error("glTF buffer"));
+    }
+    super::finite::check_serialized(&root, "glTF")?;
+    Ok((root, bin.data))
 }
 
 /// Writes a `.glb`: the JSON chunk and the buffer in one file.
 pub fn write_glb(sk: &Skeleton, rig: &Rig, opts: GltfOptions, out: &mut dyn std::io::Write) -> std::io::Result<()> {
-    let (root, bin) = build(sk, rig, opts, None);
+    let (root, bin) = build(sk, rig, opts, None)?;
     let json = json::serialize::to_vec(&root).map_err(std::io::Error::other)?;
     let glb = gltf::binary::Glb {
         header: gltf::binary::Header { magic: *b"glTF", version: 2, length: 0 },
@@ -355,7 +373,7 @@ pub fn gltf_and_bin(
     opts: GltfOptions,
     bin_name: &str,
 ) -> std::io::Result<(Vec<u8>, Vec<u8>)> {
-    let (root, bin) = build(sk, rig, opts, Some(bin_name.to_owned()));
+    let (root, bin) = build(sk, rig, opts, Some(bin_name.to_owned()))?;
     let json = json::serialize::to_vec_pretty(&root).map_err(std::io::Error::other)?;
     Ok((json, bin))
 }

@@ -3,7 +3,9 @@
 //! that looks like a result.
 
 pub mod bvh;
+pub mod finite;
 pub mod gltf;
+pub mod outputs;
 pub mod plot;
 pub mod report;
 pub mod rig;
@@ -15,9 +17,11 @@ use std::path::{Path, PathBuf};
 
 /// Output files being written: each lives under a temporary name until [`Staged::commit`].
 /// Dropping a `Staged` without committing removes the temporary files.
+/// A path of `-` is standard output: its content is held until the commit.
 #[derive(Default)]
 pub struct Staged {
     files: Vec<(PathBuf, PathBuf)>,
+    stdout: Option<Vec<u8>>,
 }
 
 impl Staged {
@@ -27,6 +31,12 @@ impl Staged {
 
     /// Writes `path`'s content to a temporary file in the same folder.
     pub fn write(&mut self, path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+        if outputs::is_stdout(path) {
+            let mut buffer = Vec::new();
+            fill(&mut buffer).map_err(|source| Error::Write { path: path.to_owned(), source })?;
+            self.stdout = Some(buffer);
+            return Ok(());
+        }
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
         let dir = match path.parent() {
             Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
@@ -53,6 +63,12 @@ impl Staged {
                 }
                 return Err(Error::Write { path: path.clone(), source });
             }
+        }
+        if let Some(bytes) = self.stdout.take() {
+            let mut out = std::io::stdout().lock();
+            out.write_all(&bytes)
+                .and_then(|()| out.flush())
+                .map_err(|source| Error::Write { path: PathBuf::from(outputs::STDOUT), source })?;
         }
         Ok(())
     }

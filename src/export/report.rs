@@ -292,6 +292,7 @@ pub fn build(sk: &Skeleton) -> Report {
 
 /// Writes `report` as JSON.
 pub fn write(report: &Report, out: &mut dyn std::io::Write) -> std::io::Result<()> {
+    super::finite::check_serialized(report, "skeleton report")?;
     serde_json::to_writer(&mut *out, report).map_err(std::io::Error::other)?;
     out.write_all(b"\n")
 }

@@ -42,25 +42,44 @@ pub struct Bvh {
     pub channels: usize,
     /// Metres per file unit when the user says (otherwise guessed from the skeleton's size).
     pub units: Option<f64>,
+    /// What the parser accepted leniently (a byte-order mark, CR line ends, lines after the
+    /// frames), for the user's notes.
+    pub notes: Vec<String>,
 }
 
+/// The file's non-blank lines, tokenised one at a time (a whole file of tokens at once would
+/// take several times the file's size).
 struct Lines<'a> {
     path: &'a Path,
-    lines: Vec<(usize, Vec<&'a str>)>,
-    pos: usize,
+    text: &'a str,
+    iter: Box<dyn Iterator<Item = (usize, &'a str)> + 'a>,
+    /// The number of the last non-blank line returned.
+    last: usize,
+    /// Bytes of `text` up to the end of the last line returned.
+    consumed: usize,
 }
 
 impl<'a> Lines<'a> {
     fn next(&mut self) -> Option<(usize, Vec<&'a str>)> {
-        let l = self.lines.get(self.pos).cloned();
-        self.pos += 1;
-        l
+        for (n, l) in &mut self.iter {
+            let t: Vec<&str> = l.split_whitespace().collect();
+            if !t.is_empty() {
+                self.last = n;
+                self.consumed = l.as_ptr() as usize - self.text.as_ptr() as usize + l.len();
+                return Some((n, t));
+            }
+        }
+        None
     }
     fn err(&self, line: usize, message: impl Into<String>) -> Error {
         Error::input(self.path, Location::default().with_line(line), message)
     }
     fn last_line(&self) -> usize {
-        self.lines.last().map(|l| l.0).unwrap_or(1)
+        self.last.max(1)
+    }
+    /// Bytes after the last line returned.
+    fn remaining(&self) -> usize {
+        self.text.len() - self.consumed
     }
 }
 
@@ -78,15 +97,26 @@ pub fn read(path: &Path) -> Result<Bvh> {
     parse(path, &text)
 }
 
-/// Parses BVH text; `path` only names the file in messages.
+/// Parses BVH text; `path` only names the file in messages. Lenient where nothing is lost,
+/// each time with a note: a byte-order mark, CR-only line ends (old Mac exporters), and lines
+/// after the declared frames (keyframe lists that Second Life exporters append).
 pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
-    let lines: Vec<(usize, Vec<&str>)> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.split_whitespace().collect::<Vec<_>>()))
-        .filter(|(_, t)| !t.is_empty())
-        .collect();
-    let mut lines = Lines { path, lines, pos: 0 };
+    let mut notes = Vec::new();
+    let text = match text.strip_prefix('\u{feff}') {
+        Some(rest) => {
+            notes.push("BVH file starts with a byte-order mark; skipped".to_owned());
+            rest
+        }
+        None => text,
+    };
+    let cr_only = !text.contains('\n') && text.contains('\r');
+    let iter: Box<dyn Iterator<Item = (usize, &str)>> = if cr_only {
+        notes.push("BVH lines end in CR alone (old Mac line ends); read as lines".to_owned());
+        Box::new(text.split('\r').enumerate().map(|(i, l)| (i + 1, l)))
+    } else {
+        Box::new(text.lines().enumerate().map(|(i, l)| (i + 1, l)))
+    };
+    let mut lines = Lines { path, text, iter, last: 0, consumed: 0 };
     match lines.next() {
         Some((_, t)) if t[0].eq_ignore_ascii_case("HIERARCHY") => {}
         Some((n, _)) => return Err(lines.err(n, "expected HIERARCHY: not a BVH file")),
@@ -224,7 +254,21 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
     if frame_time <= 0.0 {
         return Err(lines.err(n, format!("frame time {frame_time} is not positive")));
     }
-    let mut motion = Vec::with_capacity(frames * channels);
+    crate::capture::check_frame_rate(1.0 / frame_time)
+        .map_err(|m| lines.err(n, format!("frame time {frame_time:e} s: {m}")))?;
+    // Every value takes two bytes at the least (a digit and a separator): a frame count the
+    // rest of the file cannot hold is refused before anything is allocated for it.
+    let values = frames.checked_mul(channels.max(1)).filter(|&v| v <= lines.remaining().div_ceil(2));
+    let Some(values) = values else {
+        return Err(lines.err(
+            n,
+            format!(
+                "the header declares {frames} frames of {channels} channels, more than the rest of the file ({} bytes) can hold: the file is truncated or corrupt",
+                lines.remaining()
+            ),
+        ));
+    };
+    let mut motion = Vec::with_capacity(values.min(frames * channels));
     for f in 0..frames {
         let Some((n, t)) = lines.next() else {
             return Err(lines.err(
@@ -241,10 +285,18 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
             motion.push(number(&lines, n, tok, &format!("frame {f} value"))?);
         }
     }
-    if let Some((n, _)) = lines.next() {
-        return Err(lines.err(n, format!("more motion lines than the {frames} frames the header declares")));
+    if let Some((first, _)) = lines.next() {
+        let mut count = 1usize;
+        while lines.next().is_some() {
+            count += 1;
+        }
+        notes.push(format!(
+            "BVH: {} after the {frames} declared frames ignored (lines {first}–{})",
+            if count == 1 { "1 line".to_owned() } else { format!("{count} lines") },
+            lines.last_line()
+        ));
     }
-    Ok(Bvh { joints, frame_time, frames, motion, channels, units: None })
+    Ok(Bvh { joints, frame_time, frames, motion, channels, units: None, notes })
 }
 
 impl Bvh {
@@ -471,9 +523,14 @@ pub fn to_capture(
             frame_count: bvh.frames,
             segments: tracks,
         },
-        notes: vec![
-            format!("BVH units taken as {unit} ({scale} m each; skeleton {:.3} units tall)", bvh.rest_height()),
-            format!("BVH joints: {}", mapping.join(", ")),
-        ],
+        notes: bvh
+            .notes
+            .iter()
+            .cloned()
+            .chain([
+                format!("BVH units taken as {unit} ({scale} m each; skeleton {:.3} units tall)", bvh.rest_height()),
+                format!("BVH joints: {}", mapping.join(", ")),
+            ])
+            .collect(),
     })
 }

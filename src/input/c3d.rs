@@ -55,9 +55,16 @@ impl MarkerSet {
         }
         let path = Path::new(arg);
         let bytes = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
-        let set: MarkerSet = serde_json::from_slice(&bytes).map_err(|e| {
+        let set: MarkerSet = serde_json::from_slice(super::strip_bom(&bytes)).map_err(|e| {
             Error::input(path, Location::default().with_line(e.line()), format!("not a marker set: {e}"))
         })?;
+        if set.segments.is_empty() {
+            return Err(Error::input(
+                path,
+                Location::field("segments"),
+                "is empty: a marker set names at least one segment",
+            ));
+        }
         for (seg, m) in &set.segments {
             if let SegmentMarkers::Cluster(c) = m
                 && c.len() < 3
@@ -85,8 +92,7 @@ pub struct Markers {
 
 /// Reads the points of a C3D file.
 pub fn read_markers(path: &Path) -> Result<Markers> {
-    let c3d = c3dio::C3d::load_path(path.to_path_buf())
-        .map_err(|e| Error::input(path, Location::default(), format!("not a readable C3D file: {e:?}")))?;
+    let c3d = super::c3d_guard::load(path)?;
     let points = &c3d.points;
     let (frames, count) = (points.points.rows(), points.points.cols());
     let units: String = points.units.iter().collect::<String>().trim().to_ascii_lowercase();
@@ -103,17 +109,25 @@ pub fn read_markers(path: &Path) -> Result<Markers> {
         }
     };
     let rate = points.frame_rate as f64;
-    if !(rate.is_finite() && rate > 0.0) {
-        return Err(Error::input(path, Location::field("POINT:RATE"), format!("is {rate}, not a positive frame rate")));
-    }
+    crate::capture::check_frame_rate(rate).map_err(|m| Error::input(path, Location::field("POINT:RATE"), m))?;
     // Y-up files say so in POINT:Y_SCREEN; laboratories are Z-up otherwise.
     let y_up = points.y_screen.is_some_and(|s| s[1].eq_ignore_ascii_case(&'Y'));
     let mut positions = vec![Vec::with_capacity(frames); count];
+    let label = |p: usize| points.labels.get(p).map(|l| l.trim().to_owned()).unwrap_or_else(|| format!("point {p}"));
     for f in 0..frames {
         for (p, track) in positions.iter_mut().enumerate() {
-            let m = points.points.get(f, p).expect("within the grid");
+            let Some(m) = points.points.get(f, p) else {
+                return Err(Error::input(path, Location::field("POINT").with_frame(f), "the point grid is short"));
+            };
             let v = Vector3::new(m.point[0] as f64, m.point[1] as f64, m.point[2] as f64) * scale;
             let seen = m.residual >= 0.0 && v.iter().all(|x| x.is_finite());
+            if seen && v.amax() > crate::capture::MAX_COORDINATE_M {
+                return Err(Error::input(
+                    path,
+                    Location::field(&format!("marker {}", label(p))).with_frame(f),
+                    format!("is more than {:e} m from the origin", crate::capture::MAX_COORDINATE_M),
+                ));
+            }
             track.push(seen.then(|| if y_up { v } else { Vector3::new(v.x, v.z, -v.y) }));
         }
     }

@@ -3,6 +3,7 @@
 
 pub mod bvh;
 pub mod c3d;
+pub mod c3d_guard;
 pub mod pose_json;
 
 use crate::error::{Error, Location, Result};
@@ -48,10 +49,15 @@ impl InputKind {
     }
 }
 
+/// `bytes` without a leading UTF-8 byte-order mark (Windows editors write one).
+pub fn strip_bom(bytes: &[u8]) -> &[u8] {
+    bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes)
+}
+
 /// Reads a `{"segment": "name in the capture"}` map file.
 pub fn read_map(path: &Path) -> Result<BTreeMap<String, String>> {
     let bytes = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
-    serde_json::from_slice(&bytes).map_err(|e| {
+    serde_json::from_slice(strip_bom(&bytes)).map_err(|e| {
         Error::input(
             path,
             Location::default().with_line(e.line()),

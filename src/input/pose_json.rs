@@ -24,6 +24,7 @@ pub fn read(path: &Path) -> Result<Capture> {
 
 /// Parses pose-file bytes; `path` only names the file in messages.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<Capture> {
+    let bytes = super::strip_bom(bytes);
     let problem: Problem = RefCell::new(None);
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let raw = FileSeed { problem: &problem }.deserialize(&mut de).and_then(|raw| {
@@ -117,12 +118,16 @@ impl RawFile {
             }
         };
         let frame_rate = match self.frame_rate {
-            Some(r) if r.is_finite() && r > 0.0 => r,
+            Some(r) if crate::capture::check_frame_rate(r).is_ok() => r,
             Some(r) => {
                 return Err(Error::input(
                     path,
                     Location::field("frame_rate"),
-                    format!("is {r}, it must be a positive number of frames per second"),
+                    format!(
+                        "is {r:e}, it must be a number of frames per second from {:e} to {:e}",
+                        crate::capture::MIN_FRAME_RATE,
+                        crate::capture::MAX_FRAME_RATE
+                    ),
                 ));
             }
             None => return Err(Error::input(path, Location::field("frame_rate"), "missing")),
@@ -162,7 +167,9 @@ impl RawFile {
                 }
             }
         }
-        Ok(Capture { source: path.to_owned(), frame_rate, frame_count, segments })
+        let capture = Capture { source: path.to_owned(), frame_rate, frame_count, segments };
+        capture.validate()?;
+        Ok(capture)
     }
 }
 
@@ -414,6 +421,17 @@ impl<'de> de::Deserialize<'de> for RowOf4 {
 /// Writes a capture as a pose file (metres, Y-up); used by `generate`.
 pub fn write_json(capture: &Capture, out: &mut dyn std::io::Write) -> std::io::Result<()> {
     use std::io::Write as _;
+    let numbers = capture
+        .segments
+        .iter()
+        .flat_map(|s| s.poses.iter().flatten())
+        .flat_map(|p| p.translation.vector.iter().chain(p.rotation.coords.iter()).copied().collect::<Vec<f64>>());
+    if !numbers.chain([capture.frame_rate]).all(f64::is_finite) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "the pose file would hold a non-finite number (NaN or infinity); nothing was written",
+        ));
+    }
     let mut w = std::io::BufWriter::new(out);
     write!(
         w,

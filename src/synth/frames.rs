@@ -68,6 +68,8 @@ pub struct Motion {
     pub outlier: Vec<Vec<bool>>,
     /// `errors[f * segments + s]`: position (m) and orientation (rad) error of a used sample.
     pub errors: Vec<(f64, f64)>,
+    /// Frame fits that stopped at [`FIT_MAX_STEPS`] before converging.
+    pub capped_fits: usize,
 }
 
 /// The variable layout of the fit and which segments each joint moves.
@@ -130,7 +132,12 @@ struct Link {
     offset: usize,
 }
 
+/// Gauss-Newton steps one frame's fit may take; it converges in a handful, so reaching this
+/// means the frame did not converge (counted in [`FrameSolver::capped_fits`]).
+pub const FIT_MAX_STEPS: usize = 40;
+
 /// The frame solver for one topology and joint geometry.
+
 pub struct FrameSolver<'a> {
     topo: &'a Topology,
     geom: &'a [JointGeometry],
@@ -155,6 +162,8 @@ pub struct FrameSolver<'a> {
     /// The state the prior of left-out segments pulls towards (the previous frame's).
     prior: FrameState,
     prior_sigma: f64,
+    /// Fits stopped by the step limit before they converged (see [`FIT_MAX_STEPS`]).
+    pub capped_fits: usize,
     /// Per joint: the weight of its prior (zero when its child is used).
     prior_w: Vec<f64>,
     /// Per segment: `P_sᵀ ρ_s` and `P_sᵀ P_s`; per joint: the sum of `P_sᵀ ρ_s` over the
@@ -283,6 +292,7 @@ impl<'a> FrameSolver<'a> {
             trial: FrameState::empty(),
             prior: FrameState::empty(),
             prior_sigma: PRIOR_SIGMA_RAD,
+            capped_fits: 0,
             prior_w: vec![0.0; nj],
             phi: vec![Vector6::zeros(); ns],
             inertia: vec![Matrix6::zeros(); ns],
@@ -666,7 +676,8 @@ impl<'a> FrameSolver<'a> {
         let mut trial = std::mem::replace(&mut self.trial, FrameState::empty());
         let mut current = true;
         let mut last_change = f64::INFINITY;
-        for _ in 0..40 {
+        let mut converged = false;
+        for _ in 0..FIT_MAX_STEPS {
             self.step();
             trial.clone_from(st);
             let dx = std::mem::take(&mut self.dx);
@@ -687,6 +698,7 @@ impl<'a> FrameSolver<'a> {
                 st.clone_from(&trial);
                 self.predict(used);
                 current = true;
+                converged = true;
                 break;
             }
             self.forward(&trial);
@@ -703,7 +715,9 @@ impl<'a> FrameSolver<'a> {
             if fresh {
                 damping *= 100.0;
                 if damping > 1e6 {
+                    // No step lowers the cost any more: as converged as it gets.
                     current = false;
+                    converged = true;
                     break;
                 }
             }
@@ -712,6 +726,9 @@ impl<'a> FrameSolver<'a> {
             self.factor(damping);
             fresh = true;
             current = true;
+        }
+        if !converged {
+            self.capped_fits += 1;
         }
         self.trial = trial;
         // A few products per fit drift off unit length by rounding alone; bring them back once,

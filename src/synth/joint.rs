@@ -201,15 +201,17 @@ fn corrected(
     let rot = (2.0 / 3.0) * (sp2 * u.norm_squared() + sc2 * v.norm_squared());
     // What the residuals leave for rotation noise (per axis).
     let k2 = if rot > 0.0 { ((var_res - trans) / rot).clamp(0.0, 1.0) } else { 0.0 };
-    let mut scale = k2;
+    let mut scale = if k2.is_finite() { k2 } else { 0.0 };
     loop {
         let mut m = sys.n;
         for i in 0..3 {
             m[(i, i)] -= scale * 2.0 * sp2 * sys.wsum;
             m[(i + 3, i + 3)] -= scale * 2.0 * sc2 * sys.wsum;
         }
-        if scale < 1e-3 || m.cholesky().is_some() {
-            return if scale < 1e-3 { sys.n } else { m };
+        // `!(scale >= 1e-3)` also ends on NaN (from a non-finite input), which once looped
+        // forever; from at most 1 the halvings end within ten rounds.
+        if !(scale >= 1e-3) || m.cholesky().is_some() {
+            return if !(scale >= 1e-3) { sys.n } else { m };
         }
         scale *= 0.5;
     }

@@ -113,6 +113,7 @@ fn outlier_warning(segment: &str, frames: &[usize]) -> Warning {
 /// Solves the skeleton of `topo` from `capture`.
 pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<Skeleton> {
     let path = &capture.source;
+    capture.validate()?;
     let nf = capture.frame_count;
     if opts.reference_frame >= nf {
         return Err(Error::input(
@@ -134,6 +135,13 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         };
         meas.push(&track.poses);
     }
+    // Solve about the capture's own centre: a capture 1e5 m from the origin then loses
+    // nothing to rounding (squared distances of 1e10 m² would swamp millimetres), and the
+    // centre goes back onto the root poses at the end.
+    let centre = capture_centre(&meas);
+    let centred: Vec<Vec<Option<Isometry3<f64>>>> =
+        meas.iter().map(|m| m.iter().map(|p| p.map(|p| shifted(&p, &-centre))).collect()).collect();
+    let meas: Vec<&[Option<Isometry3<f64>>]> = centred.iter().map(Vec::as_slice).collect();
     let noise: Vec<Noise> = meas.iter().map(|m| noise::estimate(m)).collect();
     let mut warnings = Vec::new();
 
@@ -257,6 +265,18 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             ));
         }
     }
+    if motion.capped_fits > 0 {
+        warnings.push(Warning::new(
+            WarningKind::Other,
+            "",
+            plural(motion.capped_fits, "frame"),
+            format!(
+                "{} stopped at the limit of {} steps before converging; their poses may be off",
+                plural(motion.capped_fits, "frame fit"),
+                frames::FIT_MAX_STEPS
+            ),
+        ));
+    }
     let unsolved: Vec<usize> = (0..nf).filter(|&f| motion.root[f].is_none()).collect();
     if !unsolved.is_empty() {
         let verb = if unsolved.len() == 1 { "was" } else { "were" };
@@ -302,19 +322,77 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             point_in_segment: topo.end_points[c.end_segment],
         })
         .collect();
-    Ok(Skeleton {
+    let skeleton = Skeleton {
         topology: topo.clone(),
         frame_rate: capture.frame_rate,
         frame_count: nf,
         reference_frame: opts.reference_frame,
         joints,
         ends,
-        root_poses: motion.root,
+        root_poses: motion.root.iter().map(|p| p.map(|p| shifted(&p, &centre))).collect(),
         segment_fit,
         warnings,
         notes: Vec::new(),
         diagnostics,
-    })
+    };
+    check_finite(&skeleton, path)?;
+    Ok(skeleton)
+}
+
+/// Every number of a solved skeleton is finite, or the capture could not be solved: no
+/// writer is ever handed a NaN or an infinity.
+fn check_finite(sk: &Skeleton, path: &std::path::Path) -> Result<()> {
+    let bad = |at: Location, what: &str| {
+        Error::unsolvable(path, at, format!("the solution holds a non-finite {what}; the capture is degenerate"))
+    };
+    let finite_pose =
+        |p: &Isometry3<f64>| p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite());
+    for (f, p) in sk.root_poses.iter().enumerate() {
+        if p.is_some_and(|p| !finite_pose(&p)) {
+            return Err(bad(Location::segment(&sk.topology.segments[0]).with_frame(f), "root pose"));
+        }
+    }
+    for j in &sk.joints {
+        let at = || Location::joint(&j.name);
+        if !(j.center_in_parent.iter().chain(j.center_in_child.iter()).all(|v| v.is_finite())
+            && j.residual_rms_m.is_finite())
+        {
+            return Err(bad(at(), "joint point"));
+        }
+        if let JointKind::Revolute { axis_in_parent, axis_in_child, .. } = &j.kind {
+            if !axis_in_parent.iter().chain(axis_in_child.iter()).all(|v| v.is_finite()) {
+                return Err(bad(at(), "axis"));
+            }
+        }
+        if let Some(f) = j.relative_rotations.iter().position(|q| !q.coords.iter().all(|v| v.is_finite())) {
+            return Err(bad(at().with_frame(f), "rotation"));
+        }
+        if let Some(f) = j.hinge_angles.iter().position(|a| !a.is_finite()) {
+            return Err(bad(at().with_frame(f), "angle"));
+        }
+    }
+    for (s, fit) in sk.segment_fit.iter().enumerate() {
+        if !(fit.position_rms_m.is_finite() && fit.orientation_rms_deg.is_finite()) {
+            return Err(bad(Location::segment(&sk.topology.segments[s]), "fit residual"));
+        }
+    }
+    Ok(())
+}
+
+/// The mean measured position over all segments and frames, rounded to whole metres, so that
+/// the same capture moved by whole metres gets the same centre moved by as much.
+fn capture_centre(meas: &[&[Option<Isometry3<f64>>]]) -> Vector3<f64> {
+    let (mut sum, mut n) = (Vector3::zeros(), 0usize);
+    for p in meas.iter().flat_map(|m| m.iter().flatten()) {
+        sum += p.translation.vector;
+        n += 1;
+    }
+    if n == 0 { sum } else { (sum / n as f64).map(f64::round) }
+}
+
+/// `pose` moved by `by` in world.
+fn shifted(pose: &Isometry3<f64>, by: &Vector3<f64>) -> Isometry3<f64> {
+    Isometry3::from_parts(nalgebra::Translation3::from(pose.translation.vector + by), pose.rotation)
 }
 
 /// The per-frame figures of the fit: each joint's disagreement between its measured
@@ -464,6 +542,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         used: vec![vec![false; nf]; ns],
         outlier: vec![vec![false; nf]; ns],
         errors: vec![(0.0, 0.0); nf * ns],
+        capped_fits: 0,
     };
     let mut solver = FrameSolver::new(topo, geom, noise);
     let mut held = first_state(topo, geom, meas);
@@ -575,6 +654,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         }
     }
     fill_unobserved(geom, &mut motion);
+    motion.capped_fits = solver.capped_fits;
     motion
 }
 
