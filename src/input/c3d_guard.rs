@@ -17,6 +17,9 @@ use std::path::Path;
 
 /// One C3D block.
 const BLOCK: usize = 512;
+/// What c3dio may allocate for the header's frames × points beyond three times the file's
+/// size (its grid takes 24 bytes per point and frame, the file 8 or 16).
+const HEADER_GRID_SLACK: usize = 16 << 20;
 /// The C3D specification allows at most this many dimensions for a parameter.
 const MAX_DIMENSIONS: usize = 7;
 
@@ -140,6 +143,15 @@ pub fn check(head: &[u8], file_len: u64) -> std::result::Result<(), String> {
     }
     if points == 0 {
         return Err("the file holds no 3D points".into());
+    }
+    // c3dio allocates a grid of the header's frames × points (24 bytes each) before it reads
+    // any data: the header may not declare more than the file could plausibly hold.
+    let declared = (last_frame - first_frame) as usize + 1;
+    let grid = declared * points * 24;
+    if grid > HEADER_GRID_SLACK + 3 * file_len as usize {
+        return Err(format!(
+            "the header declares {declared} frames of {points} points, far more than the file's {file_len} bytes hold"
+        ));
     }
     let params = walk(&head[first..data_offset], big_endian)?;
     let group_id = |name: &str| -> Option<i8> {
