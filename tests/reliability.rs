@@ -121,7 +121,9 @@ fn c3d_case(folder: &str, sample: &str, patch: &[(usize, u8)]) -> Case {
 
 #[test]
 fn corrupt_c3d_headers_and_parameters_panicked_inside_c3dio() {
-    let cases: [(&str, &str, &[(usize, u8)], &str); 7] = [
+    // (folder, sample, bytes set, what the error says)
+    type C3dCase<'a> = (&'a str, &'a str, &'a [(usize, u8)], &'a str);
+    let cases: [C3dCase; 7] = [
         ("D_c3d_data_start_1_capacity_overflow", "Eb015pi.c3d", &[(16, 1)], "data starts at block 1"),
         ("D2_c3d_data_start_0_capacity_overflow", "Eb015pi.c3d", &[(16, 0)], "data starts at block 0"),
         ("E_c3d_analog_count_0_slice_panic", "Eb015pi.c3d", &[(4, 0)], "analog samples per frame"),

@@ -29,7 +29,8 @@ pub fn load(path: &Path) -> Result<c3dio::C3d> {
     let head = read_head(path)?;
     check(&head.bytes, head.file_len).map_err(bad)?;
     let owned = path.to_path_buf();
-    match quietly(move || c3dio::C3d::load_path(owned)) {
+    // Boxed: c3dio's error type is large.
+    match quietly(move || c3dio::C3d::load_path(owned).map_err(Box::new)) {
         Some(Ok(c3d)) => Ok(c3d),
         Some(Err(e)) => Err(bad(describe(&e))),
         None => Err(bad("its contents are inconsistent (the C3D reader gave up on them)".into())),
@@ -173,7 +174,7 @@ pub fn check(head: &[u8], file_len: u64) -> std::result::Result<(), String> {
             _ => None,
         }
     };
-    let analog_used = find("ANALOG", "USED").and_then(|p| integer(p)).unwrap_or(0).max(0) as usize;
+    let analog_used = find("ANALOG", "USED").and_then(integer).unwrap_or(0).max(0) as usize;
     // c3dio sizes its analog grid by frames × samples per channel × channels before it checks
     // them against the header's total: a header that disagrees is refused here instead.
     if analog_used * analog_per_channel != analog_per_frame && (analog_used > 0 || analog_per_frame > 0) {

@@ -137,7 +137,6 @@ struct Link {
 pub const FIT_MAX_STEPS: usize = 40;
 
 /// The frame solver for one topology and joint geometry.
-
 pub struct FrameSolver<'a> {
     topo: &'a Topology,
     geom: &'a [JointGeometry],

@@ -208,10 +208,11 @@ fn corrected(
             m[(i, i)] -= scale * 2.0 * sp2 * sys.wsum;
             m[(i + 3, i + 3)] -= scale * 2.0 * sc2 * sys.wsum;
         }
-        // `!(scale >= 1e-3)` also ends on NaN (from a non-finite input), which once looped
-        // forever; from at most 1 the halvings end within ten rounds.
-        if !(scale >= 1e-3) || m.cholesky().is_some() {
-            return if !(scale >= 1e-3) { sys.n } else { m };
+        // A NaN scale (from a non-finite input) counts as spent: it once looped forever.
+        // From at most 1 the halvings end within ten rounds.
+        let spent = scale.is_nan() || scale < 1e-3;
+        if spent || m.cholesky().is_some() {
+            return if spent { sys.n } else { m };
         }
         scale *= 0.5;
     }

@@ -139,9 +139,14 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     // nothing to rounding (squared distances of 1e10 m² would swamp millimetres), and the
     // centre goes back onto the root poses at the end.
     let centre = capture_centre(&meas);
-    let centred: Vec<Vec<Option<Isometry3<f64>>>> =
-        meas.iter().map(|m| m.iter().map(|p| p.map(|p| shifted(&p, &-centre))).collect()).collect();
-    let meas: Vec<&[Option<Isometry3<f64>>]> = centred.iter().map(Vec::as_slice).collect();
+    let centred: Vec<Vec<Option<Isometry3<f64>>>> = if centre == Vector3::zeros() {
+        Vec::new()
+    } else {
+        meas.iter().map(|m| m.iter().map(|p| p.map(|p| shifted(&p, &-centre))).collect()).collect()
+    };
+    if !centred.is_empty() {
+        meas = centred.iter().map(Vec::as_slice).collect();
+    }
     let noise: Vec<Noise> = meas.iter().map(|m| noise::estimate(m)).collect();
     let mut warnings = Vec::new();
 
@@ -379,15 +384,19 @@ fn check_finite(sk: &Skeleton, path: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// The mean measured position over all segments and frames, rounded to whole metres, so that
-/// the same capture moved by whole metres gets the same centre moved by as much.
+/// Centres are whole multiples of this (metres): a capture near the origin is solved where it
+/// is (no copy), one far away is brought within this of it, and the same capture moved by a
+/// multiple of it gets the same centre moved by as much.
+const CENTRE_STEP_M: f64 = 1000.0;
+
+/// The mean measured position over all segments and frames, rounded to [`CENTRE_STEP_M`].
 fn capture_centre(meas: &[&[Option<Isometry3<f64>>]]) -> Vector3<f64> {
     let (mut sum, mut n) = (Vector3::zeros(), 0usize);
     for p in meas.iter().flat_map(|m| m.iter().flatten()) {
         sum += p.translation.vector;
         n += 1;
     }
-    if n == 0 { sum } else { (sum / n as f64).map(f64::round) }
+    if n == 0 { sum } else { (sum / n as f64 / CENTRE_STEP_M).map(|x| x.round() * CENTRE_STEP_M) }
 }
 
 /// `pose` moved by `by` in world.
