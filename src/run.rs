@@ -192,7 +192,7 @@ fn uri_escape(name: &str) -> String {
 fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
     let check = |ok: bool, what: &str| if ok { Ok(()) } else { Err(Error::Usage(what.to_owned())) };
     check(a.frames >= 1, "--frames must be at least 1")?;
-    check(a.fps.is_finite() && a.fps > 0.0, "--fps must be a positive number")?;
+    check(crate::capture::check_frame_rate(a.fps).is_ok(), "--fps must be a number from 1e-3 to 1e6")?;
     check(a.noise_mm.is_finite() && a.noise_mm >= 0.0, "--noise-mm must be zero or more")?;
     check(a.noise_deg.is_finite() && a.noise_deg >= 0.0, "--noise-deg must be zero or more")?;
     check((0.0..=1.0).contains(&a.outliers), "--outliers must be a fraction between 0 and 1")?;
