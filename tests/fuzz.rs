@@ -310,6 +310,13 @@ fn write_all(sk: &kinsynth::Skeleton) -> Outcome {
     if bvh_out::write(sk, &rig, bvh_out::BvhUnits::Metres, &mut text).is_err() {
         return Outcome::NonFinite;
     }
+    let mut svg = Vec::new();
+    if kinsynth::export::plot::write_svg(sk, "fuzz", &mut svg).is_err() {
+        return Outcome::InvalidOutput;
+    }
+    if String::from_utf8_lossy(&svg).contains("NaN") {
+        return Outcome::NonFinite;
+    }
     let json_ok = serde_json::from_slice::<serde_json::Value>(&json).is_ok();
     let glb_ok = ::gltf::Gltf::from_slice(&glb).is_ok();
     let bvh_ok = bvh::parse(Path::new("out.bvh"), &String::from_utf8_lossy(&text)).is_ok();
@@ -318,7 +325,7 @@ fn write_all(sk: &kinsynth::Skeleton) -> Outcome {
 
 /// Solves `capture` (when it reads) and writes everything.
 fn solve_and_write(capture: &kinsynth::Capture, topo: &Topology, frames_at_joints: bool) -> Outcome {
-    let opts = SolveOptions { reference_frame: 0, frames_at_joints };
+    let opts = SolveOptions { reference_frame: 0, frames_at_joints, diagnostics: true, ..Default::default() };
     match solve(capture, topo, &opts) {
         Ok(sk) => write_all(&sk),
         Err(e) if good_error(&e) => Outcome::Rejected,
