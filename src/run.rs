@@ -29,7 +29,8 @@ pub fn run(cli: Cli) -> Result<String> {
 fn print_notes(quiet: bool, notes: &[String]) {
     if !quiet {
         for n in notes {
-            eprintln!("note: {n}");
+            // Names from the file may hold control characters: keep each note on its line.
+            eprintln!("note: {}", crate::error::escape_controls(n));
         }
     }
 }

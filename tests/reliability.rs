@@ -367,6 +367,7 @@ fn an_output_equal_to_the_input_overwrote_it() {
     assert_eq!(read(&c.dir.path().join("a.bvh")), bvh);
 }
 
+#[cfg(unix)]
 #[test]
 fn a_device_fifo_directory_or_read_only_file_as_output_was_replaced() {
     let c = Case::new(&[("in.json", &pose_bytes(20)), ("ro.json", b"{}")]);

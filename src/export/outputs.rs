@@ -3,7 +3,6 @@
 //! read-only file. `-` is standard output, for a run that writes one file.
 
 use crate::error::{Error, Result};
-use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
 /// The path that means standard output.
@@ -14,16 +13,24 @@ pub fn is_stdout(path: &Path) -> bool {
     path.as_os_str() == STDOUT
 }
 
-/// What identifies a file: its device and inode when it exists, else its absolute path.
+/// What identifies a file: its device and inode when it exists (its canonical path off
+/// Unix), else its absolute path.
 #[derive(Debug, PartialEq, Eq)]
 enum Identity {
+    #[cfg_attr(not(unix), allow(dead_code))]
     Inode(u64, u64),
     Path(PathBuf),
 }
 
 fn identity(path: &Path) -> Identity {
+    #[cfg(unix)]
     if let Ok(m) = std::fs::metadata(path) {
+        use std::os::unix::fs::MetadataExt;
         return Identity::Inode(m.dev(), m.ino());
+    }
+    #[cfg(not(unix))]
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return Identity::Path(p);
     }
     let absolute = std::env::current_dir().map(|d| d.join(path)).unwrap_or_else(|_| path.to_owned());
     let parent = absolute.parent().and_then(|p| std::fs::canonicalize(p).ok());
