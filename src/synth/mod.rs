@@ -276,9 +276,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             "",
             plural(motion.capped_fits, "frame"),
             format!(
-                "{} stopped at the limit of {} steps before converging; their poses may be off",
+                "{} stopped at the limit of {} steps before converging; {} may be off by more than the fit's tolerance",
                 plural(motion.capped_fits, "frame fit"),
-                frames::FIT_MAX_STEPS
+                frames::FIT_MAX_STEPS,
+                if motion.capped_fits == 1 { "its pose" } else { "their poses" }
             ),
         ));
     }
