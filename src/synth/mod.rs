@@ -365,10 +365,10 @@ fn check_finite(sk: &Skeleton, path: &std::path::Path) -> Result<()> {
         {
             return Err(bad(at(), "joint point"));
         }
-        if let JointKind::Revolute { axis_in_parent, axis_in_child, .. } = &j.kind {
-            if !axis_in_parent.iter().chain(axis_in_child.iter()).all(|v| v.is_finite()) {
-                return Err(bad(at(), "axis"));
-            }
+        if let JointKind::Revolute { axis_in_parent, axis_in_child, .. } = &j.kind
+            && !axis_in_parent.iter().chain(axis_in_child.iter()).all(|v| v.is_finite())
+        {
+            return Err(bad(at(), "axis"));
         }
         if let Some(f) = j.relative_rotations.iter().position(|q| !q.coords.iter().all(|v| v.is_finite())) {
             return Err(bad(at().with_frame(f), "rotation"));
