@@ -183,7 +183,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
         Hierarchy { nodes, children: &children, order: &order, scale, text: &mut text, channel_nodes: Vec::new() };
     h.emit(0, 0);
     let channel_nodes = h.channel_nodes;
-    let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {:.12}\n", sk.frame_count, 1.0 / sk.frame_rate);
+    let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {}\n", sk.frame_count, frame_time_text(1.0 / sk.frame_rate));
     check_hierarchy(&text, 1.0 / sk.frame_rate)?;
     out.write_all(text.as_bytes())?;
 
@@ -222,9 +222,25 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
     Ok(())
 }
 
+/// A frame time in plain decimals (no exponent, which some BVH readers refuse) with at least
+/// nine significant digits: 12 decimals, more for times under a millisecond.
+fn frame_time_text(seconds: f64) -> String {
+    let leading_zeros = if seconds > 0.0 && seconds < 1.0 { (-seconds.log10()).floor() as usize } else { 0 };
+    format!("{seconds:.*}", (leading_zeros + 9).max(12))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_times_keep_nine_significant_digits() {
+        assert_eq!(frame_time_text(1.0 / 60.0), "0.016666666667");
+        assert_eq!(frame_time_text(1.0 / 120.0), "0.008333333333");
+        assert_eq!(frame_time_text(1e-6), "0.000001000000000");
+        assert_eq!(frame_time_text(1.0 / 3e5), "0.000003333333333");
+        assert_eq!(frame_time_text(1000.0), "1000.000000000000");
+    }
     use approx::assert_relative_eq;
     use proptest::prelude::*;
 
