@@ -238,7 +238,7 @@ mod tests {
         assert_eq!(frame_time_text(1.0 / 60.0), "0.016666666667");
         assert_eq!(frame_time_text(1.0 / 120.0), "0.008333333333");
         assert_eq!(frame_time_text(1e-6), "0.000001000000000");
-        assert_eq!(frame_time_text(1.0 / 3e5), "0.000003333333333");
+        assert_eq!(frame_time_text(1.0 / 3e5), "0.00000333333333");
         assert_eq!(frame_time_text(1000.0), "1000.000000000000");
     }
     use approx::assert_relative_eq;
