@@ -65,11 +65,20 @@ pub struct CaptureArgs {
     /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
     #[arg(long, value_enum)]
     pub input_units: Option<InputUnits>,
+    /// Point trajectories (.trc, .csv, a C3D without --markers): what each label is, a
+    /// built-in set (kinsynth, plug-in-gait, plug-in-gait-lower, vicon-segments, art-human,
+    /// body25, halpe26, coco17, blazepose33) or a point-set file [default: recognised from
+    /// the labels].
+    #[arg(long)]
+    pub points: Option<String>,
+    /// CSV points without a time column: frames per second [default: 30].
+    #[arg(long)]
+    pub fps: Option<f64>,
 }
 
 #[derive(Debug, Args)]
 pub struct SolveArgs {
-    /// The capture: a pose file (.json), a BVH (.bvh) or a C3D capture (.c3d).
+    /// The capture: a pose file (.json), a BVH (.bvh), a C3D (.c3d) or points (.trc, .csv).
     pub input: PathBuf,
     #[command(flatten)]
     pub capture: CaptureArgs,
@@ -139,9 +148,27 @@ pub struct GenerateArgs {
     /// Limit every joint's motion to this many degrees from rest (per axis).
     #[arg(long)]
     pub range_deg: Option<f64>,
-    /// The joint tree: human, human-pelvis or a topology file.
-    #[arg(long, default_value = "human")]
-    pub topology: String,
+    /// The joint tree: human, human-pelvis or a topology file [default: human, human-pelvis
+    /// with --points].
+    #[arg(long)]
+    pub topology: Option<String>,
+    /// Write point trajectories instead of poses (--out as .trc or .csv): keypoints at the
+    /// joint centres and chain ends, or 3–4 markers per segment. --noise-mm is then each
+    /// point's noise, --outliers the share of samples that jump, --dropouts the share left out.
+    #[arg(long, value_enum)]
+    pub points: Option<GeneratePoints>,
+    /// With --points: the share of point samples dropped (left empty).
+    #[arg(long, default_value_t = 0.0)]
+    pub dropouts: f64,
+}
+
+/// What `generate --points` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GeneratePoints {
+    /// Keypoints at the true joint centres and chain ends (as markerless pipelines give).
+    Keypoints,
+    /// Three or four markers fixed on each segment, 3–8 cm off its bone.
+    Markers,
 }
 
 #[derive(Debug, Args)]

@@ -31,6 +31,11 @@ pub struct GenerateOptions {
     pub gaps: usize,
     /// When set, every joint moves at most this many degrees from its rest pose per axis.
     pub range_deg: Option<f64>,
+    /// Every hinge axis perpendicular to the bones on either side of it (its previous joint
+    /// and its next joint or chain end lie in the plane of the hinge's motion), as keypoints
+    /// at joint centres need: an axis tilted towards a bone turns nothing that joint centres
+    /// can show.
+    pub planar_hinges: bool,
 }
 
 impl Default for GenerateOptions {
@@ -44,6 +49,7 @@ impl Default for GenerateOptions {
             outliers: 0.0,
             gaps: 0,
             range_deg: None,
+            planar_hinges: false,
         }
     }
 }
@@ -52,6 +58,9 @@ impl Default for GenerateOptions {
 pub struct Generated {
     pub capture: Capture,
     pub truth: Skeleton,
+    /// Per segment, its end point in its own frame (the head's top, a hand's or foot's tip;
+    /// the origin for segments inside a chain), in metres.
+    pub end_points: Vec<Vector3<f64>>,
 }
 
 /// The rest-pose layout of one joint: its point in world at rest, its axis (revolute), and its
@@ -175,7 +184,10 @@ impl Wave {
 /// Generates a capture of `topo` and its truth.
 pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let (layout, ends) = human_layout(topo, &mut rng).unwrap_or_else(|| random_layout(topo, &mut rng));
+    let (mut layout, mut ends) = human_layout(topo, &mut rng).unwrap_or_else(|| random_layout(topo, &mut rng));
+    if opts.planar_hinges {
+        make_hinges_planar(topo, &mut layout, &mut ends);
+    }
     let ns = topo.segments.len();
     let nj = topo.joints.len();
 
@@ -355,5 +367,144 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         notes: Vec::new(),
         diagnostics: Default::default(),
     };
-    Generated { capture, truth }
+    let end_points = (0..ns).map(|s| (rest[s].inverse() * Point3::from(ends[s])).coords).collect();
+    Generated { capture, truth, end_points }
+}
+
+/// Turns each hinge axis perpendicular to the bone before it and moves the rest of the chain
+/// so that the bone after it is perpendicular too (lengths kept), joint by joint from the root.
+fn make_hinges_planar(topo: &Topology, layout: &mut [JointLayout], ends: &mut [Vector3<f64>]) {
+    for j in 0..topo.joints.len() {
+        if topo.joints[j].kind != JointType::Revolute {
+            continue;
+        }
+        let prev = topo.previous_joint(j).map(|p| layout[p].point).unwrap_or_else(Vector3::zeros);
+        let here = layout[j].point;
+        if let Some(u) = (here - prev).try_normalize(1e-9) {
+            let a = layout[j].axis - u * layout[j].axis.dot(&u);
+            layout[j].axis = a.try_normalize(1e-9).unwrap_or(layout[j].axis);
+        }
+        let a = layout[j].axis;
+        let child = topo.joints[j].child;
+        let next = topo.child_joints[child].first().map(|&k| layout[k].point).unwrap_or(ends[child]);
+        let bone = next - here;
+        let flat = bone - a * a.dot(&bone);
+        let Some(dir) = flat.try_normalize(1e-9) else { continue };
+        let shift = here + dir * bone.norm() - next;
+        // Everything below the child segment moves with the next point.
+        let mut below = vec![child];
+        let mut k = 0;
+        while k < below.len() {
+            for &c in &topo.child_joints[below[k]] {
+                layout[c].point += shift;
+                below.push(topo.joints[c].child);
+            }
+            k += 1;
+        }
+        for &s in &below {
+            if topo.child_joints[s].is_empty() {
+                ends[s] += shift;
+            }
+        }
+    }
+}
+
+/// What `generate` writes as points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PointKind {
+    /// Keypoints at the joint centres and chain ends, labelled by joint (`left_knee`) and
+    /// `SEGMENT_end`.
+    Keypoints,
+    /// Three or four markers per segment, 3–8 cm off its bone, labelled `SEGMENT_M1`...
+    Markers,
+}
+
+/// Point trajectories of a generated capture and the truth behind them.
+pub struct GeneratedPoints {
+    pub points: crate::input::points::Points,
+    /// The true skeleton; its chain ends are the true end points.
+    pub truth: Skeleton,
+    /// The same motion as segment poses (noise as `opts` says), for comparisons.
+    pub poses: Capture,
+}
+
+/// Generates point trajectories of `topo`: each point gets Gaussian noise of `opts.noise_mm`
+/// per axis, `opts.outliers` of the samples jump by 3–10 cm and `dropouts` of them are left
+/// out. Keypoints come with hinges made planar (see [`GenerateOptions::planar_hinges`]).
+pub fn generate_points(topo: &Topology, opts: &GenerateOptions, kind: PointKind, dropouts: f64) -> GeneratedPoints {
+    let mut o = opts.clone();
+    if kind == PointKind::Keypoints {
+        o.planar_hinges = true;
+    }
+    let g = generate(topo, &o);
+    let mut truth = g.truth;
+    for e in &mut truth.ends {
+        e.point_in_segment = g.end_points[e.segment];
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x706f_696e_7473);
+    // Each point: (label, segment, point in the segment's frame).
+    let mut defs: Vec<(String, usize, Vector3<f64>)> = Vec::new();
+    match kind {
+        PointKind::Keypoints => {
+            for j in &truth.joints {
+                defs.push((j.name.clone(), j.parent, j.center_in_parent));
+            }
+            for e in &truth.ends {
+                defs.push((format!("{}_end", topo.segments[e.segment]), e.segment, e.point_in_segment));
+            }
+        }
+        PointKind::Markers => {
+            for s in 0..topo.segments.len() {
+                let start = topo.parent_joint[s].map(|j| truth.joints[j].center_in_child);
+                let next: Vec<Vector3<f64>> =
+                    topo.child_joints[s].iter().map(|&j| truth.joints[j].center_in_parent).collect();
+                let end = if next.is_empty() {
+                    g.end_points[s]
+                } else {
+                    next.iter().sum::<Vector3<f64>>() / next.len() as f64
+                };
+                let start = start.unwrap_or(end);
+                let axis = (end - start).try_normalize(1e-9).unwrap_or_else(Vector3::y);
+                let n = rng.random_range(3..=4);
+                // Spread around the bone and along it, as clusters are laid out: no three in a line.
+                let side = axis.cross(&if axis.x.abs() < 0.9 { Vector3::x() } else { Vector3::z() }).normalize();
+                let turn0 = rng.random_range(0.0..TAU);
+                for k in 0..n {
+                    let turn = turn0 + TAU * k as f64 / n as f64 + rng.random_range(-0.3..0.3);
+                    let off = UnitQuaternion::from_axis_angle(&Unit::new_normalize(axis), turn) * side;
+                    let t = 0.2 + 0.6 * (k as f64 + rng.random_range(0.0..1.0)) / n as f64;
+                    let mut p = start + (end - start) * t + off * rng.random_range(0.04..0.08);
+                    if topo.parent_joint[s].is_none() {
+                        p += axis * rng.random_range(-0.04..0.04);
+                    }
+                    defs.push((format!("{}_M{}", topo.segments[s], k + 1), s, p));
+                }
+            }
+        }
+    }
+    let nf = opts.frames;
+    let noise = Normal::new(0.0, (opts.noise_mm * 1e-3).max(0.0)).expect("finite noise");
+    let mut positions = vec![Vec::with_capacity(nf); defs.len()];
+    for f in 0..nf {
+        let poses = truth.segment_poses(f).expect("generated frames are solved");
+        for (k, (_, s, local)) in defs.iter().enumerate() {
+            let mut p = (poses[*s] * Point3::from(*local)).coords + Vector3::from_fn(|_, _| noise.sample(&mut rng));
+            if rng.random::<f64>() < opts.outliers {
+                p += unit_random(&mut rng) * rng.random_range(0.03..0.10);
+            }
+            let dropped = rng.random::<f64>() < dropouts;
+            positions[k].push((!dropped).then_some(p));
+        }
+    }
+    let points = crate::input::points::Points {
+        source: PathBuf::from("generated"),
+        labels: defs.into_iter().map(|d| d.0).collect(),
+        positions,
+        frame_rate: opts.fps,
+        frames: nf,
+        units: Some((1.0, "m".into())),
+        y_up: Some(true),
+        notes: Vec::new(),
+    };
+    GeneratedPoints { points, truth, poses: g.capture }
 }

@@ -1,13 +1,14 @@
 //! What each subcommand does, between the parsed command line and the library.
 
-use crate::cli::{BvhUnits, Cli, Command, ConvertArgs, EvaluateArgs, GenerateArgs, SolveArgs};
+use crate::cli::{BvhUnits, Cli, Command, ConvertArgs, EvaluateArgs, GenerateArgs, GeneratePoints, SolveArgs};
 use crate::error::Location;
 use crate::error::{Error, Result};
 use crate::export::gltf::{self, GltfOptions};
 use crate::export::rig::Rig;
 use crate::export::{Staged, bvh, plot, report};
-use crate::generate::{GenerateOptions, generate};
+use crate::generate::{GenerateOptions, PointKind, generate, generate_points};
 use crate::input::InputKind;
+use crate::input::points::PointFormat;
 use crate::progress::Progress;
 use crate::summary::Summary;
 use crate::synth::{ProgressHook, SolveOptions, solve};
@@ -78,7 +79,7 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let out = SolveOutputs::of(&a);
     check_solve_outputs(&a, &out)?;
     let kind = InputKind::of(&a.input)?;
-    let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
+    let mut topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
     let map = match &a.capture.map {
         Some(m) => crate::input::read_map(m)?,
         None => Default::default(),
@@ -86,7 +87,17 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let progress = Progress::new(!quiet);
     progress.stage(&format!("reading {}", a.input.display()), None);
     let units = a.capture.input_units.map(|u| u.metres());
-    let (capture, notes) = crate::input::read_for(&a.input, &topology, &map, a.capture.markers.as_deref(), units)?;
+    let points = matches!(kind, InputKind::Points(_)) || (kind == InputKind::C3d && a.capture.markers.is_none());
+    let (capture, notes, mut opts) = if points {
+        let (pts, roles) = crate::input::read_points(&a.input, a.capture.points.as_deref(), a.capture.fps)?;
+        let pc = crate::synth::points::to_capture(&pts, &roles, &topology)?;
+        topology = pc.topology.clone();
+        let opts = pc.solve_options();
+        (pc.capture, pts.notes.into_iter().chain(pc.notes).collect(), opts)
+    } else {
+        let (c, n) = crate::input::read_for(&a.input, &topology, &map, a.capture.markers.as_deref(), units)?;
+        (c, n, SolveOptions { frames_at_joints: kind == InputKind::Bvh, ..Default::default() })
+    };
     print_notes(quiet, &notes);
     if let Some((dir, true)) = &out.dir {
         print_notes(quiet, &[format!("no output option given: writing into {}/", dir.display())]);
@@ -95,12 +106,9 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         &format!("solving {} frames of {} segments", capture.frame_count, topology.segments.len()),
         Some(capture.frame_count as u64),
     );
-    let opts = SolveOptions {
-        reference_frame: a.reference_frame,
-        frames_at_joints: kind == InputKind::Bvh,
-        diagnostics: out.plot.is_some(),
-        progress: progress.hook().map(|h| ProgressHook(std::sync::Arc::new(h))),
-    };
+    opts.reference_frame = a.reference_frame;
+    opts.diagnostics = out.plot.is_some();
+    opts.progress = progress.hook().map(|h| ProgressHook(std::sync::Arc::new(h)));
     let mut skeleton = solve(&capture, &topology, &opts)?;
     skeleton.notes = notes;
     if let Some((dir, _)) = &out.dir {
@@ -198,12 +206,15 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
     check(a.noise_deg.is_finite() && a.noise_deg >= 0.0, "--noise-deg must be zero or more")?;
     check((0.0..=1.0).contains(&a.outliers), "--outliers must be a fraction between 0 and 1")?;
     check(a.range_deg.is_none_or(|r| r.is_finite() && r > 0.0), "--range-deg must be a positive number")?;
+    check((0.0..=1.0).contains(&a.dropouts), "--dropouts must be a fraction between 0 and 1")?;
+    let default_topology = if a.points.is_some() { "human-pelvis" } else { "human" };
+    let topology_arg = a.topology.as_deref().unwrap_or(default_topology);
     let outs: Vec<(&str, &std::path::Path)> = [("--out", Some(&a.out)), ("--truth", a.truth.as_ref())]
         .into_iter()
         .filter_map(|(f, p)| Some((f, p?.as_path())))
         .collect();
-    crate::export::outputs::check(&[std::path::Path::new(&a.topology)], &outs)?;
-    let topology = Topology::from_arg(&a.topology)?;
+    crate::export::outputs::check(&[std::path::Path::new(topology_arg)], &outs)?;
+    let topology = Topology::from_arg(topology_arg)?;
     let opts = GenerateOptions {
         frames: a.frames,
         fps: a.fps,
@@ -213,9 +224,33 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
         outliers: a.outliers,
         gaps: a.gaps,
         range_deg: a.range_deg,
+        planar_hinges: false,
     };
     let progress = Progress::new(!quiet);
     progress.stage(&format!("generating {} frames", a.frames), None);
+    if let Some(kind) = a.points {
+        let kind = match kind {
+            GeneratePoints::Keypoints => PointKind::Keypoints,
+            GeneratePoints::Markers => PointKind::Markers,
+        };
+        let g = generate_points(&topology, &opts, kind, a.dropouts);
+        let mut pts = g.points;
+        pts.source = a.out.clone();
+        let mut staged = Staged::new();
+        match InputKind::of(&a.out) {
+            Ok(InputKind::Points(PointFormat::Trc)) => staged.write(&a.out, |w| crate::input::trc::write(&pts, w))?,
+            Ok(InputKind::Points(PointFormat::Csv)) => {
+                staged.write(&a.out, |w| crate::input::points_csv::write(&pts, w))?
+            }
+            _ => return Err(Error::Usage(format!("{}: --points writes a .trc or .csv file", a.out.display()))),
+        }
+        if let Some(t) = &a.truth {
+            let r = report::build(&g.truth);
+            staged.write(t, |w| report::write(&r, w))?;
+        }
+        staged.commit()?;
+        return Ok(String::new());
+    }
     let g = generate(&topology, &opts);
     progress.stage("writing", None);
     let mut staged = Staged::new();
@@ -268,7 +303,7 @@ fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
             print_notes(quiet, &notes);
             capture
         }
-        InputKind::PoseFile => {
+        InputKind::PoseFile | InputKind::Points(_) => {
             return Err(Error::input(
                 &a.input,
                 Location::default(),

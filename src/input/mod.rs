@@ -1,10 +1,15 @@
 //! Readers that turn an input file into a [`Capture`](crate::Capture): kinsynth pose files
-//! BVH and C3D captures.
+//! BVH and C3D captures; and into [`Points`](points::Points): TRC, CSV and C3D point
+//! trajectories.
 
 pub mod bvh;
 pub mod c3d;
 pub mod c3d_guard;
+pub mod point_sets;
+pub mod points;
+pub mod points_csv;
 pub mod pose_json;
+pub mod trc;
 
 use crate::error::{Error, Location, Result};
 use crate::{Capture, Topology};
@@ -17,11 +22,14 @@ pub enum InputKind {
     PoseFile,
     Bvh,
     C3d,
+    /// Point trajectories: TRC or CSV.
+    Points(points::PointFormat),
 }
 
 impl InputKind {
     /// The extensions kinsynth reads, as the error for any other names them.
-    pub const ACCEPTED: &'static str = "a pose file (.json), a BVH capture (.bvh) or a C3D capture (.c3d)";
+    pub const ACCEPTED: &'static str =
+        "a pose file (.json), a BVH capture (.bvh), a C3D capture (.c3d) or point trajectories (.trc, .csv)";
 
     /// The kind of `path` from its extension (any case), or an error naming the accepted ones.
     pub fn of(path: &Path) -> Result<InputKind> {
@@ -30,6 +38,8 @@ impl InputKind {
             Some("json") => Ok(InputKind::PoseFile),
             Some("bvh") => Ok(InputKind::Bvh),
             Some("c3d") => Ok(InputKind::C3d),
+            Some("trc") => Ok(InputKind::Points(points::PointFormat::Trc)),
+            Some("csv") => Ok(InputKind::Points(points::PointFormat::Csv)),
             other => {
                 let what = match other {
                     Some(e) => format!("unknown capture type \".{e}\""),
@@ -40,7 +50,7 @@ impl InputKind {
         }
     }
 
-    /// SPEC: `human` for a pose file, `human-pelvis` for a BVH or C3D capture.
+    /// SPEC: `human` for a pose file, `human-pelvis` for a BVH, C3D or point capture.
     pub fn default_topology(self) -> &'static str {
         match self {
             InputKind::PoseFile => "human",
@@ -83,6 +93,10 @@ pub fn read_for(
             let c = bvh::to_capture(path, &file, &topology.segments, map)?;
             Ok((c.capture, c.notes))
         }
+        InputKind::Points(_) => Err(Error::Usage(format!(
+            "{}: point trajectories are read with read_points, not as segment poses",
+            path.display()
+        ))),
         InputKind::C3d => {
             let Some(set) = markers else {
                 return Err(Error::Usage(format!(
@@ -100,4 +114,69 @@ pub fn read_for(
 pub fn read_capture(path: &Path) -> Result<Capture> {
     let topo = Topology::from_arg(InputKind::of(path)?.default_topology())?;
     read_for(path, &topo, &BTreeMap::new(), Some("art-human"), None).map(|(c, _)| c)
+}
+
+/// Reads point trajectories (TRC, CSV, or the points of a C3D file), works out what each label
+/// is (`set`, a built-in name or file, else recognised from the labels) and brings the points
+/// to metres and Y up. Returns the points (their notes say what was decided) and the roles.
+pub fn read_points(
+    path: &Path,
+    set: Option<&str>,
+    fps: Option<f64>,
+) -> Result<(points::Points, Vec<Option<point_sets::PointRole>>)> {
+    let mut pts = match InputKind::of(path)? {
+        InputKind::Points(format) => points::read(path, format, fps)?,
+        InputKind::C3d => {
+            let m = c3d::read_markers(path)?;
+            points::Points {
+                source: path.to_owned(),
+                labels: m.labels,
+                positions: m.positions,
+                frame_rate: m.frame_rate,
+                frames: m.frames,
+                units: Some((1.0, "m".into())),
+                y_up: Some(true),
+                notes: m.notes,
+            }
+        }
+        _ => {
+            return Err(Error::input(path, Location::default(), "not a point file: expected .trc, .csv or .c3d"));
+        }
+    };
+    if pts.frames == 0 {
+        return Err(Error::input(path, Location::default(), "the file holds no frames"));
+    }
+    let set = set.map(point_sets::PointSet::from_arg).transpose()?;
+    let (roles, note) = point_sets::assign(&pts.labels, set.as_ref());
+    if roles.iter().all(Option::is_none) {
+        let shown = points::clip(&pts.labels.join(", "));
+        return Err(Error::input(
+            path,
+            Location::default(),
+            format!("no point set names these labels ({shown}); give --points SET|FILE"),
+        ));
+    }
+    pts.notes.push(note);
+    let place = |r: &point_sets::PointRole| -> String {
+        match r {
+            point_sets::PointRole::Marker(s) | point_sets::PointRole::End(s) | point_sets::PointRole::Joint(s) => {
+                s.clone()
+            }
+        }
+    };
+    let pick = |words: &[&str]| -> Vec<usize> {
+        roles
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.as_ref().is_some_and(|r| words.iter().any(|w| place(r).contains(w))))
+            .map(|(i, _)| i)
+            .collect()
+    };
+    let mut upper = pick(&["head", "neck", "chest", "shoulder"]);
+    let lower = pick(&["foot", "ankle", "shank", "knee"]);
+    if upper.is_empty() {
+        upper = pick(&["pelvis", "hip", "thigh"]);
+    }
+    points::orient(&mut pts, &upper, &lower)?;
+    Ok((pts, roles))
 }

@@ -13,6 +13,7 @@
 pub mod frames;
 pub mod joint;
 pub mod noise;
+pub mod points;
 pub mod refine;
 pub mod screw;
 
@@ -49,6 +50,13 @@ pub struct SolveOptions {
     pub diagnostics: bool,
     /// Told the number of frames solved so far while the frames are solved.
     pub progress: Option<ProgressHook>,
+    /// Per segment in topology order, the noise of the measured poses when the reader knows it
+    /// better than the poses' own fourth differences tell (poses from smoothed points).
+    pub noise: Option<Vec<Noise>>,
+    /// Per joint in topology order, its point in the parent's and in the child's frame where
+    /// the input measured it (a keypoint at the joint centre): the fit then keeps it there and
+    /// finds only the joint's axis and motion.
+    pub known_points: Option<Vec<Option<(Vector3<f64>, Vector3<f64>)>>>,
 }
 
 /// A callback for progress, called from the solving thread with the steps done.
@@ -147,7 +155,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     if !centred.is_empty() {
         meas = centred.iter().map(Vec::as_slice).collect();
     }
-    let noise: Vec<Noise> = meas.iter().map(|m| noise::estimate(m)).collect();
+    let noise: Vec<Noise> = match &opts.noise {
+        Some(n) if n.len() == meas.len() => n.clone(),
+        _ => meas.iter().map(|m| noise::estimate(m)).collect(),
+    };
     let mut warnings = Vec::new();
 
     // Joint by joint, outward from the root.
@@ -216,6 +227,15 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         fits.iter().map(|f| JointGeometry { kind: f.kind.clone(), u: f.u, v: f.v }).collect();
 
     let mut geom = geom;
+    if let Some(known) = &opts.known_points {
+        for (j, k) in known.iter().enumerate().take(geom.len()) {
+            if let Some((u, v)) = k {
+                geom[j].u = *u;
+                geom[j].v = *v;
+                fits[j].fixed = true;
+            }
+        }
+    }
     let flagged = joint_flags(&fits, nf);
     let jumps = jump_flags(&meas, &flagged, topo.joints.len());
     let input =

@@ -1,0 +1,759 @@
+//! From point trajectories (markers and keypoints) to segment poses that the rest of the
+//! synthesis works on.
+//!
+//! 1. Each point's noise is estimated from its own trajectory, and the trajectory is smoothed
+//!    by a local quadratic fit over about 0.15 s; samples far from the fit of their neighbours
+//!    (jumps, swapped labels) are left out and short gaps are filled.
+//! 2. Each segment gathers the points fixed on it: its markers, the keypoints of the joints
+//!    on either side (a joint centre is fixed in both segments) and its chain's end.
+//! 3. A segment with three or more points off one line has a pose: the rigid fit of the seen
+//!    points to their layout, learned from the capture.
+//! 4. A segment with two points (a bone between two joint centres, two markers) has its long
+//!    axis from them; the roll about it comes from the plane of a hinge it shares with another
+//!    such segment (the knee's plane of hip, knee and ankle), weighted by how well the plane
+//!    is defined and smoothed over as many frames as that needs, or else is held to the
+//!    parent (no twist).
+//! 5. Segments with fewer points are cut from the topology.
+//!
+//! The joint centres, hinge axes, constant lengths and per-frame angles then come from the
+//! same synthesis as for measured poses, whose whole-skeleton fit weights each segment by
+//! the noise its points give it.
+
+use super::noise::Noise;
+use crate::capture::{Capture, SegmentTrack};
+use crate::error::{Error, Location, Result};
+use crate::input::point_sets::PointRole;
+use crate::input::points::Points;
+use crate::topology::{JointType, Topology};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use std::path::Path;
+
+/// Half-width of the smoothing window, in seconds.
+const SMOOTH_HALF_S: f64 = 0.075;
+/// Largest half-width, in seconds, over which a poorly defined roll is smoothed.
+const ROLL_MAX_HALF_S: f64 = 1.0;
+/// The roll is smoothed over a window until its estimated σ is below this (radians).
+const ROLL_SIGMA_RAD: f64 = 0.015;
+
+/// Segment poses made from points, on the part of the topology that the points cover.
+#[derive(Debug, Clone)]
+pub struct PointCapture {
+    pub capture: Capture,
+    /// The topology cut to the posed segments, chain ends at their end points.
+    pub topology: Topology,
+    /// Per segment of `topology`, the noise of its poses.
+    pub noise: Vec<Noise>,
+    /// Per joint of `topology`, its point in the parent's and the child's frame where a
+    /// keypoint measures it (see [`SolveOptions::known_points`](super::SolveOptions)).
+    pub known_points: Vec<Option<(Vector3<f64>, Vector3<f64>)>>,
+    /// What was decided: the roll of each two-point segment, cut segments, left-out samples.
+    pub notes: Vec<String>,
+}
+
+impl PointCapture {
+    /// The solve options that go with these poses.
+    pub fn solve_options(&self) -> super::SolveOptions {
+        super::SolveOptions {
+            noise: Some(self.noise.clone()),
+            known_points: Some(self.known_points.clone()),
+            ..Default::default()
+        }
+    }
+}
+
+/// The noise σ per axis of a point trajectory from its fourth differences (see `noise`).
+fn point_sigma(track: &[Option<Vector3<f64>>]) -> f64 {
+    let mut d = Vec::new();
+    let every = (track.len() / 3000).max(1);
+    for w in track.windows(5).step_by(every) {
+        if let [Some(a), Some(b), Some(c), Some(e), Some(g)] = [w[0], w[1], w[2], w[3], w[4]] {
+            let v = a - 4.0 * b + 6.0 * c - 4.0 * e + g;
+            d.extend(v.iter().map(|x| x.abs()));
+        }
+    }
+    if d.len() < 12 {
+        return 1e-4;
+    }
+    d.sort_by(f64::total_cmp);
+    (d[d.len() / 2] / (0.674_489_75 * 70f64.sqrt())).max(1e-5)
+}
+
+/// Noise factor of the centre value of a quadratic fit over `2h + 1` evenly spaced samples.
+fn smoothing_factor(h: usize) -> f64 {
+    let m = h as f64;
+    (3.0 * (3.0 * m * m + 3.0 * m - 1.0) / ((2.0 * m - 1.0) * (2.0 * m + 1.0) * (2.0 * m + 3.0))).sqrt()
+}
+
+/// Local quadratic fit: sums of t^k (k = 0..4) and t^k·x (k = 0..2) over samples.
+#[derive(Clone, Copy, Default)]
+struct Moments {
+    t: [f64; 5],
+    x: [Vector3<f64>; 3],
+}
+
+impl Moments {
+    fn add(&mut self, t: f64, x: &Vector3<f64>, sign: f64) {
+        let mut p = 1.0;
+        for k in 0..5 {
+            self.t[k] += sign * p;
+            if k < 3 {
+                self.x[k] += sign * p * x;
+            }
+            p *= t;
+        }
+    }
+    /// The fitted value at t = 0, when the samples fix a quadratic.
+    fn at_zero(&self) -> Option<Vector3<f64>> {
+        let t = &self.t;
+        if t[0] < 3.0 - 1e-9 {
+            return None;
+        }
+        let m = Matrix3::new(t[0], t[1], t[2], t[1], t[2], t[3], t[2], t[3], t[4]);
+        let inv = m.try_inverse()?;
+        Some(inv[(0, 0)] * self.x[0] + inv[(0, 1)] * self.x[1] + inv[(0, 2)] * self.x[2])
+    }
+}
+
+/// Smooths a trajectory; returns the smoothed samples and how many were left out as jumps.
+fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<Vector3<f64>>>, usize) {
+    let n = track.len();
+    let cut = 6.0 * sigma + 0.005;
+    let mut used: Vec<bool> = track.iter().map(Option::is_some).collect();
+    let fit = |f: usize, used: &[bool], leave_out: bool| -> Option<Vector3<f64>> {
+        let (lo, hi) = (f.saturating_sub(h), (f + h).min(n - 1));
+        let mut m = Moments::default();
+        let (mut before, mut after) = (false, false);
+        for g in lo..=hi {
+            if !used[g] || (leave_out && g == f) {
+                continue;
+            }
+            let x = track[g].expect("used samples exist");
+            m.add(g as f64 - f as f64, &x, 1.0);
+            before |= g <= f;
+            after |= g >= f;
+        }
+        (before && after).then(|| m.at_zero()).flatten()
+    };
+    // Each round leaves out the samples farthest from their neighbours' fit, beyond the cut
+    // and worst in their window (a jump pulls its neighbours' fits less than its own).
+    for _ in 0..4 {
+        let resid: Vec<f64> = (0..n)
+            .map(|f| match (track[f], used[f]) {
+                (Some(x), true) => fit(f, &used, true).map_or(0.0, |p| (x - p).norm()),
+                _ => 0.0,
+            })
+            .collect();
+        let mut changed = false;
+        for f in 0..n {
+            if resid[f] > cut {
+                let (lo, hi) = (f.saturating_sub(h), (f + h).min(n - 1));
+                if (lo..=hi).all(|g| resid[g] <= resid[f]) {
+                    used[f] = false;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let rejected = (0..n).filter(|&f| track[f].is_some() && !used[f]).count();
+    let out = (0..n)
+        .map(|f| match fit(f, &used, false) {
+            Some(p) => Some(p),
+            None if used[f] => track[f],
+            None => None,
+        })
+        .collect();
+    (out, rejected)
+}
+
+/// The weighted least-squares rigid transform taking `local` onto `world` (Kabsch).
+fn rigid_fit(local: &[Vector3<f64>], world: &[Vector3<f64>], w: &[f64]) -> Option<Isometry3<f64>> {
+    let sw: f64 = w.iter().sum();
+    let cl = local.iter().zip(w).map(|(p, w)| p * *w).sum::<Vector3<f64>>() / sw;
+    let cw = world.iter().zip(w).map(|(p, w)| p * *w).sum::<Vector3<f64>>() / sw;
+    let mut h = Matrix3::zeros();
+    for ((l, x), wt) in local.iter().zip(world).zip(w) {
+        h += *wt * (x - cw) * (l - cl).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant().signum();
+    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Some(Isometry3::from_parts(Translation3::from(cw - rot * cl), rot))
+}
+
+/// How a segment is posed.
+enum Shape {
+    /// Rigid fit of these points to `layout` (centred at its centroid).
+    Cluster { ids: Vec<usize>, layout: Vec<Vector3<f64>> },
+    /// Axis from point `a` (the origin) to point `b`.
+    Line { a: usize, b: usize },
+}
+
+/// Builds segment poses from `points` (metres, Y up) with per-label `roles`, on `topo`.
+pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology) -> Result<PointCapture> {
+    let path = points.source.as_path();
+    let nf = points.frames;
+    let np = points.labels.len();
+    let mut notes = Vec::new();
+    // Which segments each point is fixed on.
+    let mut on: Vec<Vec<usize>> = vec![Vec::new(); topo.segments.len()];
+    let mut anchor: Vec<Option<usize>> = vec![None; topo.segments.len()];
+    let mut end_of: Vec<Option<usize>> = vec![None; topo.segments.len()];
+    let seg_index = |name: &str, label: &str| -> Result<usize> {
+        topo.segments.iter().position(|s| s == name).ok_or_else(|| {
+            Error::input(
+                path,
+                Location::field(label),
+                format!("the point set puts it on segment {name}, which topology {} lacks", topo.source),
+            )
+        })
+    };
+    for (p, role) in roles.iter().enumerate() {
+        let label = &points.labels[p];
+        match role {
+            None => {}
+            Some(PointRole::Marker(s)) => on[seg_index(s, label)?].push(p),
+            Some(PointRole::End(s)) => {
+                let s = seg_index(s, label)?;
+                on[s].push(p);
+                end_of[s] = Some(p);
+            }
+            Some(PointRole::Joint(j)) => {
+                let Some(j) = topo.joints.iter().position(|tj| tj.name == *j) else {
+                    return Err(Error::input(
+                        path,
+                        Location::field(label),
+                        format!("the point set puts it at joint {j}, which topology {} lacks", topo.source),
+                    ));
+                };
+                let tj = &topo.joints[j];
+                on[tj.parent].push(p);
+                on[tj.child].push(p);
+                anchor[tj.child] = Some(p);
+            }
+        }
+    }
+    let unnamed: Vec<&str> =
+        roles.iter().zip(&points.labels).filter(|(r, _)| r.is_none()).map(|(_, l)| l.as_str()).collect();
+    if !unnamed.is_empty() {
+        let mut shown: Vec<&str> = unnamed.iter().take(8).copied().collect();
+        if unnamed.len() > 8 {
+            shown.push("…");
+        }
+        notes.push(format!("{} points not in the set, left out: {}", unnamed.len(), shown.join(", ")));
+    }
+
+    // 1. Noise and smoothing.
+    let h = ((SMOOTH_HALF_S * points.frame_rate).round() as usize).clamp(1, 30);
+    let k_smooth = smoothing_factor(h);
+    let mut sigma = vec![1e-4; np];
+    let mut sm: Vec<Vec<Option<Vector3<f64>>>> = vec![Vec::new(); np];
+    let mut rejected = 0usize;
+    for p in 0..np {
+        if roles[p].is_none() {
+            sm[p] = vec![None; nf];
+            continue;
+        }
+        sigma[p] = point_sigma(&points.positions[p]);
+        let (s, r) = smooth(&points.positions[p], h, sigma[p]);
+        sm[p] = s;
+        rejected += r;
+    }
+    let used: Vec<usize> = (0..np).filter(|&p| roles[p].is_some()).collect();
+    if !used.is_empty() {
+        let mut s: Vec<f64> = used.iter().map(|&p| sigma[p]).collect();
+        s.sort_by(f64::total_cmp);
+        notes.push(format!(
+            "points smoothed over {:.3} s; noise per axis {:.2} mm (median of {} points)",
+            (2 * h + 1) as f64 / points.frame_rate,
+            s[s.len() / 2] * 1e3,
+            s.len()
+        ));
+    }
+    if rejected > 0 {
+        notes.push(format!("{rejected} point samples jump away from their neighbours and were left out"));
+    }
+
+    // 2–3. The shape of each segment.
+    let mean_of = |p: usize| -> Option<Vector3<f64>> {
+        let v: Vec<&Vector3<f64>> = sm[p].iter().flatten().collect();
+        (!v.is_empty()).then(|| v.iter().copied().sum::<Vector3<f64>>() / v.len() as f64)
+    };
+    let mut shapes: Vec<Option<Shape>> = Vec::with_capacity(topo.segments.len());
+    for s in 0..topo.segments.len() {
+        let mut ids = on[s].clone();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.retain(|&p| sm[p].iter().any(Option::is_some));
+        shapes.push(shape_of(&sm, ids, anchor[s], &mean_of));
+    }
+
+    // 5. The topology cut to the posed segments.
+    if shapes[0].is_none() {
+        return Err(Error::unsolvable(
+            path,
+            Location::segment(&topo.segments[0]),
+            format!(
+                "the root segment has {} of the points it needs (two or more); the file's points: {}",
+                on[0].len(),
+                crate::input::points::clip(&points.labels.join(", "))
+            ),
+        ));
+    }
+    let mut kept = vec![false; topo.segments.len()];
+    kept[0] = true;
+    let mut joints = Vec::new();
+    for tj in &topo.joints {
+        if kept[tj.parent] && shapes[tj.child].is_some() {
+            kept[tj.child] = true;
+            joints.push(serde_json::json!({
+                "name": tj.name, "type": tj.kind.name(),
+                "parent": topo.segments[tj.parent], "child": topo.segments[tj.child],
+                "chain": topo.chain_of(topo.joints.iter().position(|x| x.name == tj.name).expect("listed")),
+            }));
+        }
+    }
+    if joints.is_empty() {
+        return Err(Error::unsolvable(
+            path,
+            Location::segment(&topo.segments[0]),
+            "no segment next to the root has two or more points, so no joint can be solved",
+        ));
+    }
+    let cut: Vec<&str> = (0..topo.segments.len()).filter(|&s| !kept[s]).map(|s| topo.segments[s].as_str()).collect();
+    if !cut.is_empty() {
+        notes.push(format!("segments with fewer than two points, cut from the skeleton: {}", cut.join(", ")));
+    }
+    let json = serde_json::json!({ "root": topo.segments[0], "joints": joints });
+    let mut sub = Topology::from_json(Path::new(&topo.source), &json)?;
+    sub.source = topo.source.clone();
+    let old = |s: usize| topo.segments.iter().position(|x| *x == sub.segments[s]).expect("a kept segment");
+
+    // Directions of the two-point segments, per frame.
+    let ns = sub.segments.len();
+    let mut lines: Vec<Option<Vec<Option<Vector3<f64>>>>> = vec![None; ns];
+    let mut lengths = vec![0.0; ns];
+    for s in 0..ns {
+        if let Some(Shape::Line { a, b }) = &shapes[old(s)] {
+            let raw: Vec<Option<Vector3<f64>>> = (0..nf).map(|f| Some(sm[*b][f]? - sm[*a][f]?)).collect();
+            let mut ls: Vec<f64> = raw.iter().flatten().map(|d| d.norm()).collect();
+            ls.sort_by(f64::total_cmp);
+            let len = ls.get(ls.len() / 2).copied().unwrap_or(0.0);
+            let tol = 6.0 * (sigma[*a] + sigma[*b]) * k_smooth + 0.01 + 0.05 * len;
+            let mut dropped = 0;
+            let d: Vec<Option<Vector3<f64>>> = raw
+                .into_iter()
+                .map(|d| {
+                    let d = d?;
+                    if (d.norm() - len).abs() > tol || d.norm() < 1e-6 {
+                        dropped += 1;
+                        None
+                    } else {
+                        Some(d)
+                    }
+                })
+                .collect();
+            if dropped > 0 {
+                notes.push(format!(
+                    "{}: {dropped} frames where its two points are not {:.0} mm apart (swapped or jumping) left out",
+                    sub.segments[s],
+                    len * 1e3
+                ));
+            }
+            lengths[s] = len;
+            lines[s] = Some(d);
+        }
+    }
+
+    // 3–4. Poses, parents before children.
+    let mut poses: Vec<Vec<Option<Isometry3<f64>>>> = Vec::with_capacity(ns);
+    let mut noise = Vec::with_capacity(ns);
+    for s in 0..ns {
+        let o = old(s);
+        let shape = shapes[o].as_ref().expect("kept segments have a shape");
+        match shape {
+            Shape::Cluster { ids, layout } => {
+                let w: Vec<f64> = ids.iter().map(|&p| 1.0 / (sigma[p] * sigma[p])).collect();
+                poses.push(cluster_poses(&sm, ids, layout, &w, &sigma));
+                let n = ids.len() as f64;
+                let sig = ids.iter().map(|&p| sigma[p]).sum::<f64>() / n * k_smooth;
+                let r = (layout.iter().map(|l| l.norm_squared()).sum::<f64>() / n).sqrt().max(0.01);
+                noise.push(Noise {
+                    translation_m: (sig / n.sqrt()).max(super::noise::MIN_TRANSLATION_M),
+                    rotation_rad: (sig / (r * n.sqrt())).max(super::noise::MIN_ROTATION_RAD),
+                });
+            }
+            Shape::Line { a, b } => {
+                let parent = sub.parent_joint[s].map(|j| sub.joints[j].parent);
+                let parent_rot: Vec<Option<UnitQuaternion<f64>>> = match parent {
+                    Some(p) => poses[p].iter().map(|x| x.map(|x| x.rotation)).collect(),
+                    None => vec![Some(UnitQuaternion::identity()); nf],
+                };
+                let d = lines[s].as_ref().expect("a line segment");
+                let refs = roll_references(&sub, s, &lines, &sigma, &shapes, &old, k_smooth);
+                let (rot, how) = line_rotations(d, &parent_rot, &refs, points.frame_rate);
+                let what = match (&how, parent) {
+                    (Some(from), _) => format!("roll from the plane of {from}"),
+                    (None, Some(p)) => format!("roll held to {} (no hinge plane fixes it)", sub.segments[p]),
+                    (None, None) => "roll held to the world (no hinge plane fixes it)".to_owned(),
+                };
+                notes.push(format!("{}: two points; {what}", sub.segments[s]));
+                poses.push(
+                    (0..nf).map(|f| Some(Isometry3::from_parts(Translation3::from(sm[*a][f]?), rot[f]?))).collect(),
+                );
+                let sig = sigma[*a].max(sigma[*b]) * k_smooth;
+                noise.push(Noise {
+                    translation_m: sig.max(super::noise::MIN_TRANSLATION_M),
+                    rotation_rad: (sig * 2f64.sqrt() / lengths[s].max(0.01)).max(super::noise::MIN_ROTATION_RAD),
+                });
+            }
+        }
+    }
+
+    // Chain ends: the end keypoint, or the keypoint of a joint cut away below the segment.
+    for c in &sub.chains {
+        let s = c.end_segment;
+        let o = old(s);
+        let below = topo.child_joints[o]
+            .iter()
+            .find_map(|&j| roles.iter().position(|r| *r == Some(PointRole::Joint(topo.joints[j].name.clone()))));
+        let Some(p) = end_of[o].or(below) else { continue };
+        let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+        for f in 0..nf {
+            if let (Some(pose), Some(x)) = (poses[s][f], sm[p][f]) {
+                sum += (pose.inverse() * Point3::from(x)).coords;
+                n += 1.0;
+            }
+        }
+        if n > 0.0 {
+            sub.end_points[s] = sum / n;
+        }
+    }
+
+    // Joint centres that keypoints measure, in both segments' frames.
+    let mean_in = |s: usize, p: usize| -> Option<Vector3<f64>> {
+        let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+        for f in 0..nf {
+            if let (Some(pose), Some(x)) = (poses[s][f], sm[p][f]) {
+                sum += (pose.inverse() * Point3::from(x)).coords;
+                n += 1.0;
+            }
+        }
+        (n > 0.0).then(|| sum / n)
+    };
+    let known_points = sub
+        .joints
+        .iter()
+        .map(|tj| {
+            let p = roles.iter().position(|r| *r == Some(PointRole::Joint(tj.name.clone())))?;
+            Some((mean_in(tj.parent, p)?, mean_in(tj.child, p)?))
+        })
+        .collect();
+
+    let capture = Capture {
+        source: points.source.clone(),
+        frame_rate: points.frame_rate,
+        frame_count: nf,
+        segments: sub
+            .segments
+            .iter()
+            .zip(poses)
+            .map(|(name, poses)| SegmentTrack { name: name.clone(), poses })
+            .collect(),
+    };
+    Ok(PointCapture { capture, topology: sub, noise, known_points, notes })
+}
+
+/// The shape of a segment from its points: a cluster when three or more lie off one line
+/// (by more than 5 mm), else a line between the anchor (or the first) and the farthest point.
+fn shape_of(
+    sm: &[Vec<Option<Vector3<f64>>>],
+    mut ids: Vec<usize>,
+    anchor: Option<usize>,
+    mean_of: &dyn Fn(usize) -> Option<Vector3<f64>>,
+) -> Option<Shape> {
+    if ids.len() < 2 {
+        return None;
+    }
+    let nf = sm[ids[0]].len();
+    if ids.len() >= 3 {
+        // A layout from a frame that sees them all, dropping the least seen until one does.
+        let mut cluster = ids.clone();
+        while cluster.len() >= 3 {
+            if let Some(f) = (0..nf).find(|&f| cluster.iter().all(|&p| sm[p][f].is_some())) {
+                let pts: Vec<Vector3<f64>> = cluster.iter().map(|&p| sm[p][f].expect("seen")).collect();
+                let c = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+                let layout: Vec<Vector3<f64>> = pts.iter().map(|p| p - c).collect();
+                let mut m = Matrix3::zeros();
+                for l in &layout {
+                    m += l * l.transpose();
+                }
+                let mut ev: Vec<f64> = m.symmetric_eigen().eigenvalues.iter().copied().collect();
+                ev.sort_by(f64::total_cmp);
+                if (ev[1].max(0.0) / layout.len() as f64).sqrt() > 0.005 {
+                    return Some(Shape::Cluster { ids: cluster, layout });
+                }
+                break;
+            }
+            let seen = |p: usize| sm[p].iter().filter(|x| x.is_some()).count();
+            let worst = (0..cluster.len()).min_by_key(|&i| seen(cluster[i])).expect("non-empty");
+            cluster.remove(worst);
+        }
+    }
+    let a = anchor.filter(|a| ids.contains(a)).unwrap_or(ids[0]);
+    ids.retain(|&p| p != a);
+    let ma = mean_of(a)?;
+    let b = ids.iter().copied().max_by(|&x, &y| {
+        let dx = mean_of(x).map_or(0.0, |m| (m - ma).norm());
+        let dy = mean_of(y).map_or(0.0, |m| (m - ma).norm());
+        dx.total_cmp(&dy)
+    })?;
+    Some(Shape::Line { a, b })
+}
+
+/// Per frame, the rigid fit of a cluster's seen points to its layout; a point far off the
+/// fit is left out and the rest refitted. The layout is averaged once over the fitted frames.
+fn cluster_poses(
+    sm: &[Vec<Option<Vector3<f64>>>],
+    ids: &[usize],
+    layout: &[Vector3<f64>],
+    w: &[f64],
+    sigma: &[f64],
+) -> Vec<Option<Isometry3<f64>>> {
+    let nf = sm[ids[0]].len();
+    let fit_all = |layout: &[Vector3<f64>]| -> Vec<Option<Isometry3<f64>>> {
+        (0..nf)
+            .map(|f| {
+                let mut use_k: Vec<usize> = (0..ids.len()).filter(|&k| sm[ids[k]][f].is_some()).collect();
+                loop {
+                    if use_k.len() < 3 {
+                        return None;
+                    }
+                    let l: Vec<Vector3<f64>> = use_k.iter().map(|&k| layout[k]).collect();
+                    let x: Vec<Vector3<f64>> = use_k.iter().map(|&k| sm[ids[k]][f].expect("seen")).collect();
+                    let wk: Vec<f64> = use_k.iter().map(|&k| w[k]).collect();
+                    let pose = rigid_fit(&l, &x, &wk)?;
+                    let worst = use_k
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &k)| (i, (pose * Point3::from(layout[k])).coords - x[i], k))
+                        .max_by(|a, b| a.1.norm().total_cmp(&b.1.norm()))
+                        .expect("non-empty");
+                    if worst.1.norm() > 8.0 * sigma[ids[worst.2]] + 0.01 && use_k.len() > 3 {
+                        use_k.remove(worst.0);
+                        continue;
+                    }
+                    return Some(pose);
+                }
+            })
+            .collect()
+    };
+    let poses = fit_all(layout);
+    let mut sums = vec![(Vector3::zeros(), 0.0); ids.len()];
+    for (f, pose) in poses.iter().enumerate() {
+        let Some(pose) = pose else { continue };
+        for (k, &p) in ids.iter().enumerate() {
+            if let Some(x) = sm[p][f] {
+                sums[k].0 += (pose.inverse() * Point3::from(x)).coords;
+                sums[k].1 += 1.0;
+            }
+        }
+    }
+    let mut refined = layout.to_vec();
+    for (l, (s, n)) in refined.iter_mut().zip(&sums) {
+        if *n > 0.0 {
+            *l = s / *n;
+        }
+    }
+    fit_all(&refined)
+}
+
+/// A hinge plane that fixes a line segment's roll: per frame, the plane's normal and its
+/// weight (inverse variance of the roll it gives, radians⁻²).
+struct RollReference {
+    joint: String,
+    normal: Vec<Option<(Vector3<f64>, f64)>>,
+}
+
+/// The hinges between segment `s` and other line segments.
+fn roll_references(
+    topo: &Topology,
+    s: usize,
+    lines: &[Option<Vec<Option<Vector3<f64>>>>],
+    sigma: &[f64],
+    shapes: &[Option<Shape>],
+    old: &dyn Fn(usize) -> usize,
+    k_smooth: f64,
+) -> Vec<RollReference> {
+    let Some(me) = &lines[s] else { return Vec::new() };
+    let sig = |s: usize| -> f64 {
+        match &shapes[old(s)] {
+            Some(Shape::Line { a, b }) => (sigma[*a] + sigma[*b]) * 0.5 * k_smooth,
+            _ => 1e-3,
+        }
+    };
+    let mut hinges: Vec<(usize, usize, bool)> = Vec::new();
+    if let Some(j) = topo.parent_joint[s] {
+        hinges.push((j, topo.joints[j].parent, true));
+    }
+    for &j in &topo.child_joints[s] {
+        hinges.push((j, topo.joints[j].child, false));
+    }
+    let mut out = Vec::new();
+    for (j, other, other_is_parent) in hinges {
+        if topo.joints[j].kind != JointType::Revolute {
+            continue;
+        }
+        let Some(them) = &lines[other] else { continue };
+        let s2 = sig(s).powi(2) + sig(other).powi(2);
+        let normal = me
+            .iter()
+            .zip(them)
+            .map(|(a, b)| {
+                let (a, b) = (a.as_ref()?, b.as_ref()?);
+                let n = if other_is_parent { b.cross(a) } else { a.cross(b) };
+                let w = n.norm_squared() / (2.0 * s2 * (a.norm_squared() + b.norm_squared()));
+                Some((n.try_normalize(1e-12)?, w))
+            })
+            .collect();
+        out.push(RollReference { joint: topo.joints[j].name.clone(), normal });
+    }
+    out
+}
+
+/// The rotation of a line segment in every frame: its Y axis along `d`, held to the parent by
+/// the smallest turn from the segment's mean direction in the parent, then turned about Y by
+/// the roll the hinge planes give. Returns the rotations and the joints whose planes fixed it.
+fn line_rotations(
+    d: &[Option<Vector3<f64>>],
+    parent: &[Option<UnitQuaternion<f64>>],
+    refs: &[RollReference],
+    rate: f64,
+) -> (Vec<Option<UnitQuaternion<f64>>>, Option<String>) {
+    let nf = d.len();
+    let local: Vec<Option<Vector3<f64>>> =
+        (0..nf).map(|f| Some(parent[f]?.inverse() * d[f]?.try_normalize(1e-12)?)).collect();
+    let mean = local.iter().flatten().sum::<Vector3<f64>>();
+    let d_ref = mean.try_normalize(1e-9).unwrap_or_else(Vector3::y);
+    let q0 = UnitQuaternion::rotation_between(&Vector3::y(), &d_ref)
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let base: Vec<Option<UnitQuaternion<f64>>> =
+        (0..nf).map(|f| Some(parent[f]? * UnitQuaternion::rotation_between(&d_ref, &local[f]?)? * q0)).collect();
+    if refs.is_empty() {
+        return (base, None);
+    }
+    // Each reference as a doubled angle about Y in the base frame (lines: sign-free), weighted.
+    let angles: Vec<Vec<Option<(f64, f64)>>> = refs
+        .iter()
+        .map(|r| {
+            (0..nf)
+                .map(|f| {
+                    let (n, w) = r.normal[f]?;
+                    let b = base[f]?.inverse() * n;
+                    Some((2.0 * (-b.z).atan2(b.x), w))
+                })
+                .collect()
+        })
+        .collect();
+    let total = |k: usize| angles[k].iter().flatten().map(|(_, w)| w).sum::<f64>();
+    let k0 = (0..refs.len()).max_by(|&a, &b| total(a).total_cmp(&total(b))).expect("non-empty");
+    // Constant offsets between references, as doubled angles.
+    let offset: Vec<f64> = (0..refs.len())
+        .map(|k| {
+            let (mut c, mut s) = (0.0, 0.0);
+            for f in 0..nf {
+                if let (Some((a, wa)), Some((b, wb))) = (angles[k][f], angles[k0][f]) {
+                    let w = (wa * wb).sqrt();
+                    c += w * (a - b).cos();
+                    s += w * (a - b).sin();
+                }
+            }
+            s.atan2(c)
+        })
+        .collect();
+    let (mut zc, mut zs, mut zw) = (vec![0.0; nf], vec![0.0; nf], vec![0.0; nf]);
+    for k in 0..refs.len() {
+        for f in 0..nf {
+            if let Some((a, w)) = angles[k][f] {
+                zc[f] += w * (a - offset[k]).cos();
+                zs[f] += w * (a - offset[k]).sin();
+                zw[f] += w;
+            }
+        }
+    }
+    // Prefix sums, so that each frame widens its window until the roll is pinned.
+    let prefix = |v: &[f64]| -> Vec<f64> {
+        let mut p = vec![0.0; v.len() + 1];
+        for i in 0..v.len() {
+            p[i + 1] = p[i] + v[i];
+        }
+        p
+    };
+    let (pc, ps, pw) = (prefix(&zc), prefix(&zs), prefix(&zw));
+    // A weighted mean of the references' doubled angles gives the roll with variance 1/Σw.
+    let need = 1.0 / (ROLL_SIGMA_RAD * ROLL_SIGMA_RAD);
+    let max_h = ((ROLL_MAX_HALF_S * rate) as usize).max(1);
+    let mut roll: Vec<Option<f64>> = vec![None; nf];
+    for f in 0..nf {
+        let mut h = 0usize;
+        loop {
+            let (lo, hi) = (f.saturating_sub(h), (f + h + 1).min(nf));
+            let w = pw[hi] - pw[lo];
+            if w >= need || h >= max_h {
+                if w > 0.0 {
+                    roll[f] = Some(0.5 * (ps[hi] - ps[lo]).atan2(pc[hi] - pc[lo]));
+                }
+                break;
+            }
+            h = if h == 0 { 1 } else { h * 2 };
+        }
+    }
+    // Continuity: the line angle is known up to half turns.
+    let mut last: Option<f64> = None;
+    let mut out = Vec::with_capacity(nf);
+    for f in 0..nf {
+        let r = match (roll[f], last) {
+            (Some(r), Some(l)) => Some(r + std::f64::consts::PI * ((l - r) / std::f64::consts::PI).round()),
+            (Some(r), None) => Some(r),
+            (None, l) => l,
+        };
+        if r.is_some() {
+            last = r;
+        }
+        out.push(
+            base[f].zip(r).map(|(b, r)| b * UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::y()), r)),
+        );
+    }
+    let names: Vec<&str> = refs.iter().map(|r| r.joint.as_str()).collect();
+    (out, Some(names.join(" and ")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoothing_removes_a_jump_and_fills_a_gap() {
+        let truth = |f: usize| Vector3::new((f as f64 * 0.05).sin(), 1.0 + 0.1 * (f as f64 * 0.03).cos(), 0.0);
+        let mut track: Vec<Option<Vector3<f64>>> = (0..200).map(|f| Some(truth(f))).collect();
+        track[50] = Some(truth(50) + Vector3::new(0.08, 0.0, 0.0));
+        track[100] = None;
+        track[101] = None;
+        let (s, rejected) = smooth(&track, 4, 1e-4);
+        assert_eq!(rejected, 1);
+        assert!((s[50].unwrap() - truth(50)).norm() < 1e-4);
+        assert!((s[100].unwrap() - truth(100)).norm() < 1e-4);
+    }
+
+    #[test]
+    fn the_smoothing_factor_matches_the_savitzky_golay_weights() {
+        // Quadratic fit over 9 samples: weights (-21, 14, 39, 54, 59, 54, 39, 14, -21)/231.
+        let w = [-21.0, 14.0, 39.0, 54.0, 59.0, 54.0, 39.0, 14.0, -21.0f64];
+        let expected = (w.iter().map(|x| x * x).sum::<f64>()).sqrt() / 231.0;
+        assert!((smoothing_factor(4) - expected).abs() < 1e-12);
+    }
+}

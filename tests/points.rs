@@ -1,0 +1,239 @@
+//! Synthesis from point trajectories, scored against generated truth: keypoints at joint
+//! centres (markerless) and marker clusters (optical).
+
+use kinsynth::generate::{GenerateOptions, GeneratedPoints, PointKind, generate_points};
+use kinsynth::input::point_sets::assign;
+use kinsynth::skeleton::{JointKind, Skeleton};
+use kinsynth::synth::{points, solve};
+use kinsynth::topology::Topology;
+use nalgebra::Vector3;
+
+/// Solves generated points as `kinsynth solve` does.
+fn solve_points(g: &GeneratedPoints) -> Skeleton {
+    let (roles, note) = assign(&g.points.labels, None);
+    assert!(note.contains("kinsynth"), "{note}");
+    let topo = Topology::human_pelvis();
+    let pc = points::to_capture(&g.points, &roles, &topo).expect("points pose the skeleton");
+    solve(&pc.capture, &pc.topology, &pc.solve_options()).expect("solvable")
+}
+
+/// RMS over joints and frames of the distance between solved and true joint positions.
+fn joint_rms(solved: &Skeleton, truth: &Skeleton) -> f64 {
+    let (mut s2, mut n) = (0.0, 0usize);
+    for f in 0..truth.frame_count {
+        let (Some(a), Some(b)) = (solved.joint_positions(f), truth.joint_positions(f)) else { continue };
+        for (j, tj) in truth.joints.iter().enumerate() {
+            if let Some(k) = solved.joints.iter().position(|x| x.name == tj.name) {
+                s2 += (a[k] - b[j]).norm_squared();
+                n += 1;
+            }
+        }
+    }
+    (s2 / n as f64).sqrt()
+}
+
+/// RMS over joint keypoints and seen frames of the raw keypoints' error.
+fn raw_rms(g: &GeneratedPoints) -> f64 {
+    let (mut s2, mut n) = (0.0, 0usize);
+    for f in 0..g.truth.frame_count {
+        let truth = g.truth.joint_positions(f).unwrap();
+        for (j, tj) in g.truth.joints.iter().enumerate() {
+            let k = g.points.labels.iter().position(|l| *l == tj.name).unwrap();
+            if let Some(p) = g.points.positions[k][f] {
+                s2 += (p - truth[j].coords).norm_squared();
+                n += 1;
+            }
+        }
+    }
+    (s2 / n as f64).sqrt()
+}
+
+/// Link lengths by (from, to): consecutive joint points, and the last joint to the chain end.
+fn links(sk: &Skeleton) -> Vec<(String, f64)> {
+    let topo = &sk.topology;
+    let mut out = Vec::new();
+    for (j, joint) in sk.joints.iter().enumerate() {
+        if let Some(p) = topo.previous_joint(j) {
+            let len = (joint.center_in_parent - sk.joints[p].center_in_child).norm();
+            out.push((format!("{}-{}", sk.joints[p].name, joint.name), len));
+        }
+    }
+    for e in &sk.ends {
+        if let Some(j) = topo.parent_joint[e.segment] {
+            out.push((
+                format!("{}-end", sk.joints[j].name),
+                (e.point_in_segment - sk.joints[j].center_in_child).norm(),
+            ));
+        }
+    }
+    out
+}
+
+/// Largest difference between same-named link lengths.
+fn worst_length_error(solved: &Skeleton, truth: &Skeleton) -> f64 {
+    let t = links(truth);
+    links(solved)
+        .iter()
+        .filter_map(|(name, l)| t.iter().find(|(n, _)| n == name).map(|(_, lt)| (l - lt).abs()))
+        .fold(0.0, f64::max)
+}
+
+/// The angle between the solved and the true hinge axis in the parent segment's frame (sign-
+/// free), the solved frame carried onto the true one by their mean rotation over the frames.
+fn axis_error(solved: &Skeleton, truth: &Skeleton, joint: &str) -> f64 {
+    let find = |sk: &Skeleton| sk.joints.iter().find(|j| j.name == joint).cloned();
+    let (Some(a), Some(b)) = (find(solved), find(truth)) else { return f64::NAN };
+    let (JointKind::Revolute { axis_in_parent: aa, .. }, JointKind::Revolute { axis_in_parent: ab, .. }) =
+        (&a.kind, &b.kind)
+    else {
+        return f64::NAN;
+    };
+    let mut sum = nalgebra::Vector4::zeros();
+    let mut first: Option<nalgebra::UnitQuaternion<f64>> = None;
+    for f in 0..truth.frame_count {
+        let (Some(ps), Some(pt)) = (solved.segment_poses(f), truth.segment_poses(f)) else { continue };
+        let q = pt[b.parent].rotation.inverse() * ps[a.parent].rotation;
+        let r = *first.get_or_insert(q);
+        let c = q.coords * q.coords.dot(&r.coords).signum();
+        sum += c;
+    }
+    let offset = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(sum));
+    (offset * aa).normalize().dot(&ab.normalize()).abs().min(1.0).acos()
+}
+
+/// Mean over frames of the angle between the solved and the true hinge axis in world (sign-free).
+fn axis_error_per_frame(solved: &Skeleton, truth: &Skeleton, joint: &str) -> f64 {
+    let world = |sk: &Skeleton, f: usize| -> Option<Vector3<f64>> {
+        let j = sk.joints.iter().find(|j| j.name == joint)?;
+        let JointKind::Revolute { axis_in_parent, .. } = &j.kind else { return None };
+        Some(sk.segment_poses(f)?[j.parent].rotation * axis_in_parent)
+    };
+    let (mut sum, mut n) = (0.0, 0.0);
+    for f in 0..truth.frame_count {
+        if let (Some(a), Some(b)) = (world(solved, f), world(truth, f)) {
+            sum += a.normalize().dot(&b.normalize()).abs().min(1.0).acos();
+            n += 1.0;
+        }
+    }
+    sum / n
+}
+
+#[test]
+fn keypoints_at_joint_centres_beat_the_raw_keypoints() {
+    println!(
+        "seed | raw keypoints RMS mm | solved joints RMS mm | ratio | worst length error mm | worst knee/elbow axis deg"
+    );
+    for seed in [1, 2, 3] {
+        let opts = GenerateOptions { frames: 600, seed, noise_mm: 10.0, ..Default::default() };
+        let g = generate_points(&Topology::human_pelvis(), &opts, PointKind::Keypoints, 0.05);
+        let sk = solve_points(&g);
+        let (raw, solved) = (raw_rms(&g), joint_rms(&sk, &g.truth));
+        let lengths = worst_length_error(&sk, &g.truth);
+        let axes = ["left_knee", "right_knee", "left_elbow", "right_elbow"]
+            .iter()
+            .map(|j| axis_error(&sk, &g.truth, j).to_degrees())
+            .fold(0.0, f64::max);
+        let per_frame = ["left_knee", "right_knee", "left_elbow", "right_elbow"]
+            .iter()
+            .map(|j| axis_error_per_frame(&sk, &g.truth, j).to_degrees())
+            .fold(0.0, f64::max);
+        println!(
+            "{seed} | {:.2} | {:.2} | {:.3} | {:.2} | {:.2} | {:.2}",
+            raw * 1e3,
+            solved * 1e3,
+            solved / raw,
+            lengths * 1e3,
+            axes,
+            per_frame
+        );
+        assert!(solved <= 0.6 * raw, "seed {seed}: solved {solved} vs raw {raw}");
+        assert!(lengths <= 0.003, "seed {seed}: a length is {lengths} m off");
+        assert!(axes <= 3.0, "seed {seed}: a knee or elbow axis is {axes}° off");
+    }
+}
+
+/// RMS over frames of the position error of one joint.
+fn joint_position_rms(solved: &Skeleton, truth: &Skeleton, joint: &str) -> f64 {
+    let (Some(a), Some(b)) =
+        (solved.joints.iter().position(|j| j.name == joint), truth.joints.iter().position(|j| j.name == joint))
+    else {
+        return f64::NAN;
+    };
+    let (mut s2, mut n) = (0.0, 0.0);
+    for f in 0..truth.frame_count {
+        if let (Some(p), Some(q)) = (solved.joint_positions(f), truth.joint_positions(f)) {
+            s2 += (p[a] - q[b]).norm_squared();
+            n += 1.0;
+        }
+    }
+    (s2 / n).sqrt()
+}
+
+/// RMS over joints and frames of the joint position error, where a revolute joint's error is
+/// the distance of the true point from the solved axis line (where along its axis a hinge's
+/// point sits is a convention: SPEC's point nearest the previous joint).
+fn joint_line_rms(solved: &Skeleton, truth: &Skeleton) -> f64 {
+    let (mut s2, mut n) = (0.0, 0usize);
+    for f in 0..truth.frame_count {
+        let (Some(a), Some(b), Some(poses)) =
+            (solved.joint_positions(f), truth.joint_positions(f), solved.segment_poses(f))
+        else {
+            continue;
+        };
+        for (j, tj) in truth.joints.iter().enumerate() {
+            let Some(k) = solved.joints.iter().position(|x| x.name == tj.name) else { continue };
+            let d = b[j] - a[k];
+            let d = match &solved.joints[k].kind {
+                JointKind::Revolute { axis_in_parent, .. } => {
+                    let ax = (poses[solved.joints[k].parent].rotation * axis_in_parent).normalize();
+                    d - ax * ax.dot(&d)
+                }
+                JointKind::Spherical => d,
+            };
+            s2 += d.norm_squared();
+            n += 1;
+        }
+    }
+    (s2 / n as f64).sqrt()
+}
+
+#[test]
+fn marker_clusters_solve_as_well_as_poses() {
+    println!(
+        "seed | joints RMS mm (revolute: from the axis line) | same, pose path | revolute axes RMS deg | worst axis deg | spherical RMS mm | same, pose path"
+    );
+    for seed in [1, 2, 3] {
+        let opts = GenerateOptions { frames: 600, seed, noise_mm: 2.0, noise_deg: 1.0, ..Default::default() };
+        let g = generate_points(&Topology::human_pelvis(), &opts, PointKind::Markers, 0.0);
+        let sk = solve_points(&g);
+        let pose = solve(&g.poses, &Topology::human_pelvis(), &Default::default()).expect("solvable");
+        let rms = joint_line_rms(&sk, &g.truth);
+        let axes: Vec<f64> = g
+            .truth
+            .joints
+            .iter()
+            .filter(|j| matches!(j.kind, JointKind::Revolute { .. }))
+            .map(|j| axis_error(&sk, &g.truth, &j.name).to_degrees())
+            .collect();
+        let worst_axis = axes.iter().copied().fold(0.0, f64::max);
+        let axes = (axes.iter().map(|a| a * a).sum::<f64>() / axes.len() as f64).sqrt();
+        let spherical: Vec<&str> =
+            g.truth.joints.iter().filter(|j| j.kind == JointKind::Spherical).map(|j| j.name.as_str()).collect();
+        let mean = |sk: &Skeleton| {
+            spherical.iter().map(|j| joint_position_rms(sk, &g.truth, j)).sum::<f64>() / spherical.len() as f64
+        };
+        let (sph_m, sph_p) = (mean(&sk), mean(&pose));
+        println!(
+            "{seed} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2}",
+            rms * 1e3,
+            joint_line_rms(&pose, &g.truth) * 1e3,
+            axes,
+            worst_axis,
+            sph_m * 1e3,
+            sph_p * 1e3
+        );
+        assert!(rms <= 0.002, "seed {seed}: joints RMS {rms} m");
+        assert!(axes <= 1.0, "seed {seed}: the revolute axes are {axes}° RMS off");
+        assert!(sph_m <= sph_p, "seed {seed}: spherical joints {sph_m} m from markers, {sph_p} m from poses");
+    }
+}
