@@ -30,7 +30,7 @@ pub struct PointSet {
 }
 
 /// The built-in sets, by name.
-pub const BUILT_IN: [&str; 9] = [
+pub const BUILT_IN: [&str; 11] = [
     "kinsynth",
     "plug-in-gait",
     "plug-in-gait-lower",
@@ -40,6 +40,8 @@ pub const BUILT_IN: [&str; 9] = [
     "halpe26",
     "coco17",
     "blazepose33",
+    "helen-hayes",
+    "opensim-gait2354",
 ];
 
 const SIDES: [(&str, &str, &str); 2] = [("left", "L", "l"), ("right", "R", "r")];
@@ -209,8 +211,8 @@ impl PointSet {
             "body25" | "halpe26" => {
                 add("Neck", joint("neck"));
                 add("Nose", marker("head"));
+                add("Head", PointRole::End("head".into()));
                 if name == "halpe26" {
-                    add("Head", PointRole::End("head".into()));
                     add("Hip", marker("pelvis"));
                 } else {
                     add("MidHip", marker("pelvis"));
@@ -246,6 +248,60 @@ impl PointSet {
                         add(&format!("{side}_heel"), marker(&format!("{side}_foot")));
                         add(&format!("{side}_foot_index"), marker(&format!("{side}_foot")));
                     }
+                }
+            }
+            "helen-hayes" => {
+                for m in ["RASI", "LASI", "VSAC", "VPEL", "VMID"] {
+                    add(m, marker("pelvis"));
+                }
+                for m in ["THEA", "FHEA", "RHEA"] {
+                    add(m, marker("head"));
+                }
+                for (side, s, _) in SIDES {
+                    let seg = |x: &str| format!("{side}_{x}");
+                    // The arm's single markers sit over the joints: taken as their centres.
+                    add(&format!("{s}SHO"), joint(&seg("shoulder")));
+                    add(&format!("{s}ELB"), joint(&seg("elbow")));
+                    add(&format!("{s}WRI"), joint(&seg("wrist")));
+                    add(&format!("{s}THI"), marker(&seg("thigh")));
+                    add(&format!("{s}KNE"), marker(&seg("thigh")));
+                    add(&format!("{s}SHA"), marker(&seg("shank")));
+                    add(&format!("{s}ANK"), marker(&seg("shank")));
+                    add(&format!("{s}HEE"), marker(&seg("foot")));
+                    add(&format!("{s}.TO"), marker(&seg("foot")));
+                    // The model's virtual joint centres.
+                    add(&format!("V{s}HI"), joint(&seg("hip")));
+                    add(&format!("V{s}KN"), joint(&seg("knee")));
+                    add(&format!("V{s}AN"), joint(&seg("ankle")));
+                    add(&format!("V{s}TO"), PointRole::End(seg("foot")));
+                }
+            }
+            "opensim-gait2354" => {
+                for m in ["R.ASIS", "L.ASIS", "V.Sacral"] {
+                    add(m, marker("pelvis"));
+                }
+                for m in ["Sternum", "R.Acromium", "L.Acromium"] {
+                    add(m, marker("chest"));
+                }
+                for m in ["R.Temple", "L.Temple", "Top.Head"] {
+                    add(m, marker("head"));
+                }
+                for (side, _, s) in SIDES {
+                    let s = s.to_ascii_uppercase();
+                    let seg = |x: &str| format!("{side}_{x}");
+                    for m in ["Thigh.Upper", "Thigh.Front", "Thigh.Rear"] {
+                        add(&format!("{s}.{m}"), marker(&seg("thigh")));
+                    }
+                    for m in ["Shank.Upper", "Shank.Front", "Shank.Rear"] {
+                        add(&format!("{s}.{m}"), marker(&seg("shank")));
+                    }
+                    for m in ["Heel", "Midfoot.Sup", "Midfoot.Lat", "Toe.Tip", "Toe.Lat", "Toe.Med"] {
+                        add(&format!("{s}.{m}"), marker(&seg("foot")));
+                    }
+                    add(&format!("{s}.Bicep"), marker(&seg("upper_arm")));
+                    add(&format!("{s}.Elbow"), marker(&seg("upper_arm")));
+                    add(&format!("{s}.Wrist.Med"), marker(&seg("forearm")));
+                    add(&format!("{s}.Wrist.Lat"), marker(&seg("forearm")));
                 }
             }
             _ => return None,

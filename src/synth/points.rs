@@ -278,18 +278,53 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         notes.push(format!("{rejected} point samples jump away from their neighbours and were left out"));
     }
 
-    // 2–3. The shape of each segment.
-    let mean_of = |p: usize| -> Option<Vector3<f64>> {
-        let v: Vec<&Vector3<f64>> = sm[p].iter().flatten().collect();
-        (!v.is_empty()).then(|| v.iter().copied().sum::<Vector3<f64>>() / v.len() as f64)
-    };
+    // 2–3. The shape of each segment, parents first. A segment with too few points for a pose
+    // under a posed parent gains its joint's point, found from its points' motion in the
+    // parent (two markers plus a joint).
+    let mut joint_point: Vec<Option<usize>> =
+        topo.joints.iter().map(|tj| roles.iter().position(|r| *r == Some(PointRole::Joint(tj.name.clone())))).collect();
     let mut shapes: Vec<Option<Shape>> = Vec::with_capacity(topo.segments.len());
+    let mut posed: Vec<Option<Vec<Option<Isometry3<f64>>>>> = vec![None; topo.segments.len()];
     for s in 0..topo.segments.len() {
         let mut ids = on[s].clone();
         ids.sort_unstable();
         ids.dedup();
         ids.retain(|&p| sm[p].iter().any(Option::is_some));
-        shapes.push(shape_of(&sm, ids, anchor[s], &mean_of));
+        let parent = topo.parent_joint[s].map(|j| (j, topo.joints[j].parent));
+        if let Some((j, ps)) = parent {
+            let lone = ids.len() < 3 || !matches!(shape_of(&sm, ids.clone(), anchor[s]), Some(Shape::Cluster { .. }));
+            if lone && joint_point[j].is_none() && !ids.is_empty() {
+                if let Some(pp) = &posed[ps] {
+                    let prev =
+                        topo.parent_joint[ps].and_then(|q| joint_point[q]).and_then(|q| mean_in_frame(pp, &sm[q]));
+                    if let Some(c) = functional_point(pp, &sm, &ids, topo.joints[j].kind, prev) {
+                        let track: Vec<Option<Vector3<f64>>> =
+                            pp.iter().map(|pose| pose.map(|pose| (pose * Point3::from(c)).coords)).collect();
+                        let v = sm.len();
+                        sm.push(track);
+                        sigma.push(ids.iter().map(|&p| sigma[p]).sum::<f64>() / ids.len() as f64);
+                        on[s].push(v);
+                        on[ps].push(v);
+                        ids.push(v);
+                        anchor[s] = Some(v);
+                        joint_point[j] = Some(v);
+                        notes.push(format!(
+                            "{}: {} and the {} point found from their motion in {}",
+                            topo.segments[s],
+                            plural_points(ids.len() - 1),
+                            topo.joints[j].name,
+                            topo.segments[ps]
+                        ));
+                    }
+                }
+            }
+        }
+        let shape = shape_of(&sm, ids, anchor[s]);
+        if let Some(Shape::Cluster { ids, layout }) = &shape {
+            let w: Vec<f64> = ids.iter().map(|&p| 1.0 / (sigma[p] * sigma[p])).collect();
+            posed[s] = Some(cluster_poses(&sm, ids, layout, &w, &sigma));
+        }
+        shapes.push(shape);
     }
 
     // 5. The topology cut to the posed segments.
@@ -343,7 +378,8 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
             let mut ls: Vec<f64> = raw.iter().flatten().map(|d| d.norm()).collect();
             ls.sort_by(f64::total_cmp);
             let len = ls.get(ls.len() / 2).copied().unwrap_or(0.0);
-            let tol = 6.0 * (sigma[*a] + sigma[*b]) * k_smooth + 0.01 + 0.05 * len;
+            // Markerless bones stretch by a few centimetres; swaps and jumps change them more.
+            let tol = 6.0 * (sigma[*a] + sigma[*b]) + 0.02 + 0.1 * len;
             let mut dropped = 0;
             let d: Vec<Option<Vector3<f64>>> = raw
                 .into_iter()
@@ -377,8 +413,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         let shape = shapes[o].as_ref().expect("kept segments have a shape");
         match shape {
             Shape::Cluster { ids, layout } => {
-                let w: Vec<f64> = ids.iter().map(|&p| 1.0 / (sigma[p] * sigma[p])).collect();
-                poses.push(cluster_poses(&sm, ids, layout, &w, &sigma));
+                poses.push(posed[o].take().expect("clusters are posed"));
                 let n = ids.len() as f64;
                 let sig = ids.iter().map(|&p| sigma[p]).sum::<f64>() / n * k_smooth;
                 let r = (layout.iter().map(|l| l.norm_squared()).sum::<f64>() / n).sqrt().max(0.01);
@@ -418,9 +453,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     for c in &sub.chains {
         let s = c.end_segment;
         let o = old(s);
-        let below = topo.child_joints[o]
-            .iter()
-            .find_map(|&j| roles.iter().position(|r| *r == Some(PointRole::Joint(topo.joints[j].name.clone()))));
+        let below = topo.child_joints[o].iter().find_map(|&j| joint_point[j]);
         let Some(p) = end_of[o].or(below) else { continue };
         let (mut sum, mut n) = (Vector3::zeros(), 0.0);
         for f in 0..nf {
@@ -449,7 +482,8 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         .joints
         .iter()
         .map(|tj| {
-            let p = roles.iter().position(|r| *r == Some(PointRole::Joint(tj.name.clone())))?;
+            let j = topo.joints.iter().position(|x| x.name == tj.name)?;
+            let p = joint_point[j]?;
             Some((mean_in(tj.parent, p)?, mean_in(tj.child, p)?))
         })
         .collect();
@@ -470,12 +504,11 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
 
 /// The shape of a segment from its points: a cluster when three or more lie off one line
 /// (by more than 5 mm), else a line between the anchor (or the first) and the farthest point.
-fn shape_of(
-    sm: &[Vec<Option<Vector3<f64>>>],
-    mut ids: Vec<usize>,
-    anchor: Option<usize>,
-    mean_of: &dyn Fn(usize) -> Option<Vector3<f64>>,
-) -> Option<Shape> {
+fn shape_of(sm: &[Vec<Option<Vector3<f64>>>], mut ids: Vec<usize>, anchor: Option<usize>) -> Option<Shape> {
+    let mean_of = |p: usize| -> Option<Vector3<f64>> {
+        let v: Vec<&Vector3<f64>> = sm[p].iter().flatten().collect();
+        (!v.is_empty()).then(|| v.iter().copied().sum::<Vector3<f64>>() / v.len() as f64)
+    };
     if ids.len() < 2 {
         return None;
     }
@@ -513,6 +546,117 @@ fn shape_of(
         dx.total_cmp(&dy)
     })?;
     Some(Shape::Line { a, b })
+}
+
+/// `1 marker`, `2 markers`.
+fn plural_points(n: usize) -> String {
+    if n == 1 { "1 point".to_owned() } else { format!("{n} points") }
+}
+
+/// The mean of a trajectory in a segment's frame.
+fn mean_in_frame(poses: &[Option<Isometry3<f64>>], track: &[Option<Vector3<f64>>]) -> Option<Vector3<f64>> {
+    let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+    for (pose, x) in poses.iter().zip(track) {
+        if let (Some(pose), Some(x)) = (pose, x) {
+            sum += (pose.inverse() * Point3::from(*x)).coords;
+            n += 1.0;
+        }
+    }
+    (n > 0.0).then(|| sum / n)
+}
+
+/// A joint's point in its parent's frame from the motion of the child's points seen from the
+/// parent: the common centre of their spheres (spherical), or the point of the axis of their
+/// circles nearest `prev` (the previous joint's point; the parent's origin without one). `None`
+/// when the motion is too small to fix it.
+fn functional_point(
+    parent: &[Option<Isometry3<f64>>],
+    sm: &[Vec<Option<Vector3<f64>>>],
+    ids: &[usize],
+    kind: JointType,
+    prev: Option<Vector3<f64>>,
+) -> Option<Vector3<f64>> {
+    let local: Vec<Vec<Vector3<f64>>> = ids
+        .iter()
+        .map(|&p| {
+            parent
+                .iter()
+                .zip(&sm[p])
+                .filter_map(|(pose, x)| Some((pose.as_ref()?.inverse() * Point3::from((*x)?)).coords))
+                .collect()
+        })
+        .collect();
+    if local.iter().any(|l| l.len() < 10) {
+        return None;
+    }
+    let means: Vec<Vector3<f64>> = local.iter().map(|l| l.iter().sum::<Vector3<f64>>() / l.len() as f64).collect();
+    let mut scatter = Matrix3::zeros();
+    for (l, m) in local.iter().zip(&means) {
+        for x in l {
+            scatter += (x - m) * (x - m).transpose() / l.len() as f64;
+        }
+    }
+    let eig = scatter.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    // The points must sweep arcs of centimetres, bent by millimetres at the least.
+    let spread = |k: usize| eig.eigenvalues[order[k]].max(0.0).sqrt();
+    if spread(2) < 0.01 || spread(1) < 0.004 {
+        return None;
+    }
+    match kind {
+        JointType::Spherical => {
+            // 2 m·c + ρ_k = |m|² over every sample, ρ_k = r_k² − |c|².
+            let k = ids.len();
+            let n = 3 + k;
+            let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
+            let mut b = nalgebra::DVector::<f64>::zeros(n);
+            for (i, l) in local.iter().enumerate() {
+                for x in l {
+                    let row: Vec<(usize, f64)> = vec![(0, 2.0 * x.x), (1, 2.0 * x.y), (2, 2.0 * x.z), (3 + i, 1.0)];
+                    let rhs = x.norm_squared();
+                    for &(r, vr) in &row {
+                        b[r] += vr * rhs;
+                        for &(c, vc) in &row {
+                            a[(r, c)] += vr * vc;
+                        }
+                    }
+                }
+            }
+            if eig.eigenvalues[order[0]].max(0.0).sqrt() < 0.005 {
+                return None;
+            }
+            let x = a.lu().solve(&b)?;
+            let c = Vector3::new(x[0], x[1], x[2]);
+            c.iter().all(|v| v.is_finite()).then_some(c)
+        }
+        JointType::Revolute => {
+            let axis: Vector3<f64> = eig.eigenvectors.column(order[0]).into_owned();
+            let (e1, e2): (Vector3<f64>, Vector3<f64>) =
+                (eig.eigenvectors.column(order[2]).into_owned(), eig.eigenvectors.column(order[1]).into_owned());
+            // Circle centres in the plane across the axis: 2 q·c + ρ = |q|² per point.
+            let mut centre = nalgebra::Vector2::zeros();
+            let mut count = 0.0;
+            for l in &local {
+                let mut a = Matrix3::zeros();
+                let mut b = Vector3::zeros();
+                for x in l {
+                    let q = nalgebra::Vector2::new(x.dot(&e1), x.dot(&e2));
+                    let row = Vector3::new(2.0 * q.x, 2.0 * q.y, 1.0);
+                    a += row * row.transpose();
+                    b += row * q.norm_squared();
+                }
+                let s = a.lu().solve(&b)?;
+                centre += nalgebra::Vector2::new(s.x, s.y);
+                count += 1.0;
+            }
+            centre /= count;
+            let on_axis = e1 * centre.x + e2 * centre.y;
+            let prev = prev.unwrap_or_else(Vector3::zeros);
+            let c = on_axis + axis * axis.dot(&(prev - on_axis));
+            c.iter().all(|v| v.is_finite()).then_some(c)
+        }
+    }
 }
 
 /// Per frame, the rigid fit of a cluster's seen points to its layout; a point far off the

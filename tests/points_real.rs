@@ -1,0 +1,117 @@
+//! Real point files (tests/data/points, see corpus.json): each solves with no flags, comes out
+//! human-sized and upright, and says which point set it matched. For the Plug-in Gait file,
+//! which also carries the model's own knee and ankle centres (LFEO/RFEO, LTIO/RTIO), the
+//! distance between those and the solved centres is printed and bounded.
+
+use kinsynth::input::read_points;
+use kinsynth::skeleton::Skeleton;
+use kinsynth::synth::{points, solve};
+use kinsynth::topology::Topology;
+use std::path::PathBuf;
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/points").join(name)
+}
+
+/// Reads and solves a point file as `kinsynth solve FILE` does; returns the skeleton, the
+/// notes and the points.
+fn solve_file(name: &str) -> (Skeleton, Vec<String>, kinsynth::input::points::Points) {
+    let path = data(name);
+    let (pts, roles) = read_points(&path, None, None).unwrap_or_else(|e| panic!("{e}"));
+    let pc = points::to_capture(&pts, &roles, &Topology::human_pelvis()).unwrap_or_else(|e| panic!("{e}"));
+    let sk = solve(&pc.capture, &pc.topology, &pc.solve_options()).unwrap_or_else(|e| panic!("{e}"));
+    let notes = pts.notes.iter().chain(&pc.notes).cloned().collect();
+    (sk, notes, pts)
+}
+
+/// Median over frames of a joint's world position.
+fn median_position(sk: &Skeleton, joint: &str) -> Option<nalgebra::Vector3<f64>> {
+    let j = sk.joints.iter().position(|x| x.name == joint)?;
+    let mut v: Vec<nalgebra::Vector3<f64>> =
+        (0..sk.frame_count).filter_map(|f| sk.joint_positions(f).map(|p| p[j].coords)).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let mut axis = |k: usize| {
+        v.sort_by(|a, b| a[k].total_cmp(&b[k]));
+        v[mid][k]
+    };
+    Some(nalgebra::Vector3::new(axis(0), axis(1), axis(2)))
+}
+
+/// Upright and human-sized: the hips 0.6–1.2 m above the ankles, the neck (where solved)
+/// 0.3–0.8 m above the hips.
+fn assert_human(name: &str, sk: &Skeleton) {
+    let hip = median_position(sk, "left_hip").expect("a hip");
+    let ankle = median_position(sk, "left_ankle").expect("an ankle");
+    let legs = hip.y - ankle.y;
+    println!("{name}: hips {legs:.3} m above the ankles");
+    assert!((0.6..1.2).contains(&legs), "{name}: hips {legs} m above the ankles");
+    if let (Some(neck), true) = (median_position(sk, "neck"), sk.joints.iter().any(|j| j.name == "neck")) {
+        let trunk = neck.y - hip.y;
+        println!("{name}: neck {trunk:.3} m above the hips");
+        assert!((0.3..0.8).contains(&trunk), "{name}: neck {trunk} m above the hips");
+    }
+}
+
+fn assert_set(name: &str, notes: &[String], set: &str) {
+    let note = notes.iter().find(|n| n.starts_with("point set")).expect("a point-set note");
+    println!("{name}: {note}");
+    assert!(note.contains(set), "{name}: {note}");
+}
+
+#[test]
+fn pose2sim_body25b_trc() {
+    let (sk, notes, _) = solve_file("pose2sim_body25b_balancing.trc");
+    assert_set("pose2sim", &notes, "body25");
+    assert_human("pose2sim", &sk);
+}
+
+#[test]
+fn opencap_trc() {
+    let (sk, notes, _) = solve_file("opencap_augmented_walk.trc");
+    assert_set("opencap", &notes, "body25");
+    assert_human("opencap", &sk);
+}
+
+#[test]
+fn opensim_gait2354_trc() {
+    let (sk, notes, _) = solve_file("opensim_gait2354_subject01_walk1.trc");
+    assert_set("opensim", &notes, "opensim-gait2354");
+    assert_human("opensim", &sk);
+}
+
+#[test]
+fn helen_hayes_c3d() {
+    let (sk, notes, _) = solve_file("c3dorg_helenhayes_mac_walk1.c3d");
+    assert_set("helen-hayes", &notes, "helen-hayes");
+    assert_human("helen-hayes", &sk);
+}
+
+#[test]
+fn plug_in_gait_c3d_against_the_models_centres() {
+    let (sk, notes, pts) = solve_file("c3dorg_plugingait_gait-pig.c3d");
+    assert_set("plug-in-gait", &notes, "plug-in-gait");
+    assert_human("plug-in-gait", &sk);
+    for (joint, output) in
+        [("left_knee", "LFEO"), ("right_knee", "RFEO"), ("left_ankle", "LTIO"), ("right_ankle", "RTIO")]
+    {
+        let k = kinsynth::input::points::find_label(&pts.labels, output).expect("the model output");
+        let j = sk.joints.iter().position(|x| x.name == joint).expect("solved");
+        let (mut sum, mut n) = (0.0, 0.0);
+        for f in 0..sk.frame_count {
+            if let (Some(p), Some(m)) = (sk.joint_positions(f), pts.positions[k][f]) {
+                sum += (p[j].coords - m).norm();
+                n += 1.0;
+            }
+        }
+        let mean = sum / n;
+        println!("plug-in-gait: solved {joint} is {:.1} mm from the model's {output} (mean of {n} frames)", mean * 1e3);
+        // A functional centre on the axis (the point nearest the joint before it) and the model's
+        // centre (half the measured knee or ankle width in from the lateral marker) differ by
+        // centimetres; the ankle's axis rests on the toe marker alone in this file.
+        let bound = if joint.ends_with("knee") { 0.06 } else { 0.1 };
+        assert!(mean < bound, "{joint}: {mean} m from {output}");
+    }
+}
