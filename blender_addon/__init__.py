@@ -64,8 +64,9 @@ def solve_arguments(binary, capture, out_dir, topology, topology_file, markers, 
         args += ["--topology", topology_file]
     elif topology != "AUTO":
         args += ["--topology", topology.lower().replace("_", "-")]
-    if capture.lower().endswith(".c3d"):
-        args += ["--markers", markers or "art-human"]
+    if capture.lower().endswith(".c3d") and markers:
+        # Without a marker set a C3D's points are read as point trajectories.
+        args += ["--markers", markers]
     return args
 
 
@@ -100,11 +101,11 @@ class IMPORT_SCENE_OT_kinsynth(bpy.types.Operator, ImportHelper):
     bl_label = "Import Kinematic Skeleton"
     bl_options = {"REGISTER", "UNDO"}
 
-    filter_glob: StringProperty(default="*.json;*.bvh;*.c3d", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.json;*.bvh;*.c3d;*.trc;*.csv", options={"HIDDEN"})
     topology: EnumProperty(
         name="Topology",
         items=[
-            ("AUTO", "Automatic", "human for a pose file, human-pelvis for a BVH or C3D capture"),
+            ("AUTO", "Automatic", "human for a pose file, human-pelvis for a BVH, C3D or point capture"),
             ("HUMAN", "human", "Five chains from the chest"),
             ("HUMAN_PELVIS", "human-pelvis", "Rooted at the pelvis, with a spine joint"),
             ("FILE", "Topology file", "A kinsynth topology file"),
@@ -113,7 +114,9 @@ class IMPORT_SCENE_OT_kinsynth(bpy.types.Operator, ImportHelper):
     )
     topology_file: StringProperty(name="Topology file", subtype="FILE_PATH", default="")
     markers: StringProperty(
-        name="Marker set", description="C3D only: art-human or a marker-set file", default="art-human"
+        name="Marker set",
+        description="C3D only: art-human or a marker-set file; empty reads the points as point trajectories",
+        default="",
     )
     reference_frame: IntProperty(name="Reference frame", description="The rest pose", default=0, min=0)
 
