@@ -133,10 +133,17 @@ fn a_marker_the_file_lacks_is_named() {
     assert!(!dir.path().join("out").exists() || common::files(&dir.path().join("out")).is_empty());
 }
 
+/// Without --markers a C3D's points are point trajectories (issue 12); labels that no point
+/// set names ask for one.
 #[test]
-fn a_c3d_without_a_marker_set_is_a_usage_error() {
+fn a_c3d_whose_labels_no_point_set_names_asks_for_a_set() {
     let dir = tempfile::tempdir().unwrap();
     let r = kinsynth(dir.path(), &["solve", data("Eb015pi.c3d").to_str().unwrap(), "--out-dir", "out"]);
-    assert_eq!(r.code, 2, "{}", r.stderr);
-    assert!(r.stderr.contains("--markers"), "{}", r.stderr);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("Eb015pi.c3d") && r.stderr.contains("--points") && r.stderr.contains("--markers"),
+        "{}",
+        r.stderr
+    );
+    assert!(!dir.path().join("out").exists() || common::files(&dir.path().join("out")).is_empty());
 }

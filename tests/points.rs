@@ -237,3 +237,31 @@ fn marker_clusters_solve_as_well_as_poses() {
         assert!(sph_m <= sph_p, "seed {seed}: spherical joints {sph_m} m from markers, {sph_p} m from poses");
     }
 }
+
+#[test]
+fn jumps_and_swapped_labels_are_left_out() {
+    let opts = GenerateOptions { frames: 600, seed: 4, noise_mm: 10.0, ..Default::default() };
+    let clean = generate_points(&Topology::human_pelvis(), &opts, PointKind::Keypoints, 0.05);
+    let base = joint_rms(&solve_points(&clean), &clean.truth);
+    // 2 % of the samples jump 3–10 cm; the knees swap labels for 20 frames, the wrists for 5.
+    let mut g = generate_points(
+        &Topology::human_pelvis(),
+        &GenerateOptions { outliers: 0.02, ..opts },
+        PointKind::Keypoints,
+        0.05,
+    );
+
+    let index = |name: &str| g.points.labels.iter().position(|l| l == name).unwrap();
+    for (a, b, frames) in [("left_knee", "right_knee", 200..220), ("left_wrist", "right_wrist", 400..405)] {
+        let (a, b) = (index(a), index(b));
+        for f in frames {
+            let t = g.points.positions[a][f];
+            g.points.positions[a][f] = g.points.positions[b][f];
+            g.points.positions[b][f] = t;
+        }
+    }
+    let sk = solve_points(&g);
+    let rms = joint_rms(&sk, &g.truth);
+    println!("clean {:.2} mm, with jumps and swaps {:.2} mm", base * 1e3, rms * 1e3);
+    assert!(rms <= 1.25 * base, "{rms} m against {base} m without the corruption");
+}

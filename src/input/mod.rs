@@ -153,7 +153,9 @@ pub fn read_points(
         return Err(Error::input(
             path,
             Location::default(),
-            format!("no point set names these labels ({shown}); give --points SET|FILE"),
+            format!(
+                "no point set names these labels ({shown}); give --points SET|FILE (or --markers for rigid clusters)"
+            ),
         ));
     }
     pts.notes.push(note);

@@ -61,6 +61,100 @@ impl PointCapture {
     }
 }
 
+/// A label's mirror image (`left_knee` and `right_knee`, `LKNE` and `RKNE`, `L.ASIS` and
+/// `R.ASIS`), compared without subject prefix and case.
+fn mirror(label: &str) -> Option<String> {
+    let l = crate::input::points::plain_label(label).to_ascii_lowercase();
+    for (a, b) in [("left", "right"), ("right", "left")] {
+        if let Some(rest) = l.strip_prefix(a) {
+            return Some(format!("{b}{rest}"));
+        }
+        if let Some(rest) = l.strip_suffix(a) {
+            return Some(format!("{rest}{b}"));
+        }
+        let (a, b) = (&a[..1], &b[..1]);
+        if let Some(rest) = l.strip_prefix(a) {
+            return Some(format!("{b}{rest}"));
+        }
+    }
+    None
+}
+
+/// Pairs of points that are each other's mirror image, both with a role.
+fn mirror_pairs(labels: &[String], roles: &[Option<PointRole>]) -> Vec<(usize, usize)> {
+    let plain: Vec<String> = labels.iter().map(|l| crate::input::points::plain_label(l).to_ascii_lowercase()).collect();
+    let mut pairs = Vec::new();
+    for (a, l) in labels.iter().enumerate() {
+        let Some(m) = mirror(l) else { continue };
+        if let Some(b) = plain.iter().position(|p| *p == m) {
+            if a < b && roles[a].is_some() && roles[b].is_some() {
+                pairs.push((a, b));
+            }
+        }
+    }
+    pairs
+}
+
+/// Swaps mirrored points back where the other's label follows each one's track better:
+/// each track is predicted at constant velocity from its last frames, and a frame whose
+/// crossed assignment is less than half as far off (and the straight one 3 cm off or more)
+/// is crossed back. Returns the frames swapped.
+fn unswap(tracks: &mut [Vec<Option<Vector3<f64>>>], pairs: &[(usize, usize)]) -> usize {
+    let mut count = 0;
+    for &(a, b) in pairs {
+        let n = tracks[a].len();
+        // Last position, its frame, and the velocity per frame.
+        let mut last: [Option<(Vector3<f64>, usize, Vector3<f64>)>; 2] = [None, None];
+        let predict = |l: &Option<(Vector3<f64>, usize, Vector3<f64>)>, f: usize| -> Option<Vector3<f64>> {
+            let (x, g, v) = (*l)?;
+            let gap = f - g;
+            (gap <= 10).then(|| x + v * gap as f64)
+        };
+        for f in 0..n {
+            let (xa, xb) = (tracks[a][f], tracks[b][f]);
+            if let (Some(xa), Some(xb), Some(pa), Some(pb)) = (xa, xb, predict(&last[0], f), predict(&last[1], f)) {
+                let straight = (xa - pa).norm() + (xb - pb).norm();
+                let crossed = (xb - pa).norm() + (xa - pb).norm();
+                if straight > 0.03 && crossed < 0.5 * straight {
+                    tracks[a][f] = Some(xb);
+                    tracks[b][f] = Some(xa);
+                    count += 1;
+                }
+            } else if let (Some(pa), Some(pb)) = (predict(&last[0], f), predict(&last[1], f)) {
+                // One of the two seen: it may carry the other's label.
+                let (seen, own, other) = match (xa, xb) {
+                    (Some(x), None) => (x, pa, pb),
+                    (None, Some(x)) => (x, pb, pa),
+                    _ => (Vector3::zeros(), Vector3::zeros(), Vector3::zeros()),
+                };
+                if (xa.is_some() != xb.is_some())
+                    && (seen - own).norm() > 0.03
+                    && (seen - other).norm() < 0.5 * (seen - own).norm()
+                {
+                    tracks[a][f] = xb;
+                    tracks[b][f] = xa;
+                    count += 1;
+                }
+            }
+            // An alpha-beta filter: the prediction follows the track, not its noise.
+            for (k, p) in [a, b].into_iter().enumerate() {
+                if let Some(x) = tracks[p][f] {
+                    last[k] = Some(match (last[k], predict(&last[k], f)) {
+                        // A jump (beyond 5 cm) leaves the filter as it was.
+                        (Some((y, g, v)), Some(pred)) if (x - pred).norm() > 0.05 => (y, g, v),
+                        (Some((_, g, v)), Some(pred)) => {
+                            let r = x - pred;
+                            (pred + r * 0.5, f, v + r * (0.2 / (f - g) as f64))
+                        }
+                        _ => (x, f, Vector3::zeros()),
+                    });
+                }
+            }
+        }
+    }
+    count
+}
+
 /// The noise σ per axis of a point trajectory from its fourth differences (see `noise`).
 fn point_sigma(track: &[Option<Vector3<f64>>]) -> f64 {
     let mut d = Vec::new();
@@ -247,7 +341,12 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         notes.push(format!("{} points not in the set, left out: {}", unnamed.len(), shown.join(", ")));
     }
 
-    // 1. Noise and smoothing.
+    // 1. Left and right swapped back, noise and smoothing.
+    let mut raw = points.positions.clone();
+    let swapped = unswap(&mut raw, &mirror_pairs(&points.labels, roles));
+    if swapped > 0 {
+        notes.push(format!("{swapped} frames of left and right points swapped back (labels crossed over)"));
+    }
     let h = ((SMOOTH_HALF_S * points.frame_rate).round() as usize).clamp(1, 30);
     let k_smooth = smoothing_factor(h);
     let mut sigma = vec![1e-4; np];
@@ -258,8 +357,8 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
             sm[p] = vec![None; nf];
             continue;
         }
-        sigma[p] = point_sigma(&points.positions[p]);
-        let (s, r) = smooth(&points.positions[p], h, sigma[p]);
+        sigma[p] = point_sigma(&raw[p]);
+        let (s, r) = smooth(&raw[p], h, sigma[p]);
         sm[p] = s;
         rejected += r;
     }
