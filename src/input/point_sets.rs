@@ -77,10 +77,10 @@ fn segment_names() -> Vec<String> {
 pub fn kinsynth_role(label: &str) -> Option<PointRole> {
     let segments = segment_names();
     let parts: Vec<&str> = label.split(':').collect();
-    if parts.len() >= 2 {
-        if let Some(s) = parts[..parts.len() - 1].iter().find(|p| segments.iter().any(|s| s == *p)) {
-            return Some(marker(s));
-        }
+    if parts.len() >= 2
+        && let Some(s) = parts[..parts.len() - 1].iter().find(|p| segments.iter().any(|s| s == *p))
+    {
+        return Some(marker(s));
     }
     let plain = plain_label(label);
     for j in JOINTS {
@@ -103,10 +103,12 @@ pub fn kinsynth_role(label: &str) -> Option<PointRole> {
     // The longest segment name that prefixes the label (left_upper_arm before left_upper...).
     let mut best: Option<&String> = None;
     for s in &segments {
-        if plain.len() > s.len() + 1 && plain.starts_with(s.as_str()) && plain.as_bytes()[s.len()] == b'_' {
-            if best.is_none_or(|b| b.len() < s.len()) {
-                best = Some(s);
-            }
+        if plain.len() > s.len() + 1
+            && plain.starts_with(s.as_str())
+            && plain.as_bytes()[s.len()] == b'_'
+            && best.is_none_or(|b| b.len() < s.len())
+        {
+            best = Some(s);
         }
     }
     best.map(|s| marker(s))

@@ -102,7 +102,8 @@ pub fn orient(points: &mut Points, upper: &[usize], lower: &[usize]) -> Result<(
     let axis = (0..3).max_by(|&a, &b| up[a].abs().total_cmp(&up[b].abs())).unwrap_or(1);
     let sign = if up[axis] < 0.0 { -1.0 } else { 1.0 };
     let y_up = points.y_up.unwrap_or(false);
-    let turn: Option<(fn(Vector3<f64>) -> Vector3<f64>, &str)> = if y_up || up == Vector3::zeros() {
+    type Turn = (fn(Vector3<f64>) -> Vector3<f64>, &'static str);
+    let turn: Option<Turn> = if y_up || up == Vector3::zeros() {
         None
     } else {
         match (axis, sign > 0.0) {

@@ -48,14 +48,10 @@ pub fn parse(path: &Path, text: &str) -> Result<Points> {
     if names.is_empty() {
         return Err(bad(4, "markers", "the marker-name line names no markers".into()));
     }
-    if let Some(n) = value("NumMarkers").and_then(|v| v.parse::<usize>().ok()) {
-        if n != names.len() {
-            return Err(bad(
-                4,
-                "NumMarkers",
-                format!("the header says {n} markers, the name line has {}", names.len()),
-            ));
-        }
+    if let Some(n) = value("NumMarkers").and_then(|v| v.parse::<usize>().ok())
+        && n != names.len()
+    {
+        return Err(bad(4, "NumMarkers", format!("the header says {n} markers, the name line has {}", names.len())));
     }
     // The X1 Y1 Z1 line, then maybe a blank line, then the data.
     let mut positions: Vec<Vec<Option<Vector3<f64>>>> = vec![Vec::new(); names.len()];
@@ -94,10 +90,10 @@ pub fn parse(path: &Path, text: &str) -> Result<Points> {
     if skipped > 0 {
         notes.push(format!("{skipped} rows end early; their last markers are missing"));
     }
-    if let Some(n) = value("NumFrames").and_then(|v| v.parse::<usize>().ok()) {
-        if n != frames {
-            notes.push(format!("the header says {n} frames, the file holds {frames}"));
-        }
+    if let Some(n) = value("NumFrames").and_then(|v| v.parse::<usize>().ok())
+        && n != frames
+    {
+        notes.push(format!("the header says {n} frames, the file holds {frames}"));
     }
     Ok(Points { source: path.to_owned(), labels: names, positions, frame_rate: rate, frames, units, y_up: None, notes })
 }

@@ -56,8 +56,11 @@ pub struct SolveOptions {
     /// Per joint in topology order, its point in the parent's and in the child's frame where
     /// the input measured it (a keypoint at the joint centre): the fit then keeps it there and
     /// finds only the joint's axis and motion.
-    pub known_points: Option<Vec<Option<(Vector3<f64>, Vector3<f64>)>>>,
+    pub known_points: Option<Vec<Option<KnownPoint>>>,
 }
+
+/// A joint's measured point: (in the parent's frame, in the child's frame), in metres.
+pub type KnownPoint = (Vector3<f64>, Vector3<f64>);
 
 /// A callback for progress, called from the solving thread with the steps done.
 #[derive(Clone)]

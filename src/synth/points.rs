@@ -45,7 +45,7 @@ pub struct PointCapture {
     pub noise: Vec<Noise>,
     /// Per joint of `topology`, its point in the parent's and the child's frame where a
     /// keypoint measures it (see [`SolveOptions::known_points`](super::SolveOptions)).
-    pub known_points: Vec<Option<(Vector3<f64>, Vector3<f64>)>>,
+    pub known_points: Vec<Option<super::KnownPoint>>,
     /// What was decided: the roll of each two-point segment, cut segments, left-out samples.
     pub notes: Vec<String>,
 }
@@ -86,14 +86,19 @@ fn mirror_pairs(labels: &[String], roles: &[Option<PointRole>]) -> Vec<(usize, u
     let mut pairs = Vec::new();
     for (a, l) in labels.iter().enumerate() {
         let Some(m) = mirror(l) else { continue };
-        if let Some(b) = plain.iter().position(|p| *p == m) {
-            if a < b && roles[a].is_some() && roles[b].is_some() {
-                pairs.push((a, b));
-            }
+        if let Some(b) = plain.iter().position(|p| *p == m)
+            && a < b
+            && roles[a].is_some()
+            && roles[b].is_some()
+        {
+            pairs.push((a, b));
         }
     }
     pairs
 }
+
+/// A tracked point: its filtered position, the frame of it, and its velocity per frame.
+type Track = (Vector3<f64>, usize, Vector3<f64>);
 
 /// Swaps mirrored points back where the other's label follows each one's track better:
 /// each track is predicted at constant velocity from its last frames, and a frame whose
@@ -104,8 +109,8 @@ fn unswap(tracks: &mut [Vec<Option<Vector3<f64>>>], pairs: &[(usize, usize)]) ->
     for &(a, b) in pairs {
         let n = tracks[a].len();
         // Last position, its frame, and the velocity per frame.
-        let mut last: [Option<(Vector3<f64>, usize, Vector3<f64>)>; 2] = [None, None];
-        let predict = |l: &Option<(Vector3<f64>, usize, Vector3<f64>)>, f: usize| -> Option<Vector3<f64>> {
+        let mut last: [Option<Track>; 2] = [None, None];
+        let predict = |l: &Option<Track>, f: usize| -> Option<Vector3<f64>> {
             let (x, g, v) = (*l)?;
             let gap = f - g;
             (gap <= 10).then(|| x + v * gap as f64)
@@ -392,29 +397,30 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         let parent = topo.parent_joint[s].map(|j| (j, topo.joints[j].parent));
         if let Some((j, ps)) = parent {
             let lone = ids.len() < 3 || !matches!(shape_of(&sm, ids.clone(), anchor[s]), Some(Shape::Cluster { .. }));
-            if lone && joint_point[j].is_none() && !ids.is_empty() {
-                if let Some(pp) = &posed[ps] {
-                    let prev =
-                        topo.parent_joint[ps].and_then(|q| joint_point[q]).and_then(|q| mean_in_frame(pp, &sm[q]));
-                    if let Some(c) = functional_point(pp, &sm, &ids, topo.joints[j].kind, prev) {
-                        let track: Vec<Option<Vector3<f64>>> =
-                            pp.iter().map(|pose| pose.map(|pose| (pose * Point3::from(c)).coords)).collect();
-                        let v = sm.len();
-                        sm.push(track);
-                        sigma.push(ids.iter().map(|&p| sigma[p]).sum::<f64>() / ids.len() as f64);
-                        on[s].push(v);
-                        on[ps].push(v);
-                        ids.push(v);
-                        anchor[s] = Some(v);
-                        joint_point[j] = Some(v);
-                        notes.push(format!(
-                            "{}: {} and the {} point found from their motion in {}",
-                            topo.segments[s],
-                            plural_points(ids.len() - 1),
-                            topo.joints[j].name,
-                            topo.segments[ps]
-                        ));
-                    }
+            if lone
+                && joint_point[j].is_none()
+                && !ids.is_empty()
+                && let Some(pp) = &posed[ps]
+            {
+                let prev = topo.parent_joint[ps].and_then(|q| joint_point[q]).and_then(|q| mean_in_frame(pp, &sm[q]));
+                if let Some(c) = functional_point(pp, &sm, &ids, topo.joints[j].kind, prev) {
+                    let track: Vec<Option<Vector3<f64>>> =
+                        pp.iter().map(|pose| pose.map(|pose| (pose * Point3::from(c)).coords)).collect();
+                    let v = sm.len();
+                    sm.push(track);
+                    sigma.push(ids.iter().map(|&p| sigma[p]).sum::<f64>() / ids.len() as f64);
+                    on[s].push(v);
+                    on[ps].push(v);
+                    ids.push(v);
+                    anchor[s] = Some(v);
+                    joint_point[j] = Some(v);
+                    notes.push(format!(
+                        "{}: {} and the {} point found from their motion in {}",
+                        topo.segments[s],
+                        plural_points(ids.len() - 1),
+                        topo.joints[j].name,
+                        topo.segments[ps]
+                    ));
                 }
             }
         }
