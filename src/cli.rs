@@ -78,7 +78,8 @@ pub struct CaptureArgs {
 
 #[derive(Debug, Args)]
 pub struct SolveArgs {
-    /// The capture: a pose file (.json), a BVH (.bvh), a C3D (.c3d) or points (.trc, .csv).
+    /// The capture: a pose file (.json), a BVH (.bvh), a C3D capture (.c3d) or point
+    /// trajectories (.trc, .csv).
     pub input: PathBuf,
     #[command(flatten)]
     pub capture: CaptureArgs,

@@ -85,7 +85,11 @@ fn a_file_of_unknown_type_gets_one_line_naming_the_accepted_ones() {
 fn help_texts_name_every_input_kind() {
     let dir = tempfile::tempdir().unwrap();
     let r = kinsynth(dir.path(), &["solve", "--help"]);
-    assert!(r.stdout.contains("(.json), a BVH (.bvh) or a C3D capture (.c3d)"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("(.json), a BVH (.bvh), a C3D capture (.c3d) or point trajectories (.trc, .csv)"),
+        "{}",
+        r.stdout
+    );
     assert!(r.stdout.contains("--plot"), "{}", r.stdout);
     let r = kinsynth(dir.path(), &["convert", "--help"]);
     assert!(r.stdout.contains("Turn a BVH or C3D capture into a pose file"), "{}", r.stdout);
