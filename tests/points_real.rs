@@ -16,8 +16,12 @@ fn data(name: &str) -> PathBuf {
 /// Reads and solves a point file as `kinsynth solve FILE` does; returns the skeleton, the
 /// notes and the points.
 fn solve_file(name: &str) -> (Skeleton, Vec<String>, kinsynth::input::points::Points) {
+    solve_with(name, None)
+}
+
+fn solve_with(name: &str, set: Option<&str>) -> (Skeleton, Vec<String>, kinsynth::input::points::Points) {
     let path = data(name);
-    let (pts, roles) = read_points(&path, None, None).unwrap_or_else(|e| panic!("{e}"));
+    let (pts, roles) = read_points(&path, set, None).unwrap_or_else(|e| panic!("{e}"));
     let pc = points::to_capture(&pts, &roles, &Topology::human_pelvis()).unwrap_or_else(|e| panic!("{e}"));
     let sk = solve(&pc.capture, &pc.topology, &pc.solve_options()).unwrap_or_else(|e| panic!("{e}"));
     let notes = pts.notes.iter().chain(&pc.notes).cloned().collect();
@@ -89,29 +93,69 @@ fn helen_hayes_c3d() {
     assert_human("helen-hayes", &sk);
 }
 
+/// Mean over frames of the distance between a solved joint and a point of the file, and of
+/// the point's distance from the joint's axis line (a hinge's point along its axis is SPEC's
+/// convention, the point nearest the joint before it).
+fn mean_distance(sk: &Skeleton, pts: &kinsynth::input::points::Points, joint: &str, output: &str) -> (f64, f64, f64) {
+    let k = kinsynth::input::points::find_label(&pts.labels, output).expect("the model output");
+    let j = sk.joints.iter().position(|x| x.name == joint).expect("solved");
+    let (mut sum, mut line, mut n) = (0.0, 0.0, 0.0);
+    for f in 0..sk.frame_count {
+        if let (Some(p), Some(poses), Some(m)) = (sk.joint_positions(f), sk.segment_poses(f), pts.positions[k][f]) {
+            let d = m - p[j].coords;
+            sum += d.norm();
+            line += match &sk.joints[j].kind {
+                kinsynth::skeleton::JointKind::Revolute { axis_in_parent, .. } => {
+                    let a = (poses[sk.joints[j].parent].rotation * axis_in_parent).normalize();
+                    (d - a * a.dot(&d)).norm()
+                }
+                kinsynth::skeleton::JointKind::Spherical => d.norm(),
+            };
+            n += 1.0;
+        }
+    }
+    (sum / n, line / n, n)
+}
+
+const MODEL_CENTRES: [(&str, &str); 4] =
+    [("left_knee", "LFEO"), ("right_knee", "RFEO"), ("left_ankle", "LTIO"), ("right_ankle", "RTIO")];
+
 #[test]
 fn plug_in_gait_c3d_against_the_models_centres() {
     let (sk, notes, pts) = solve_file("c3dorg_plugingait_gait-pig.c3d");
     assert_set("plug-in-gait", &notes, "plug-in-gait");
     assert_human("plug-in-gait", &sk);
-    for (joint, output) in
-        [("left_knee", "LFEO"), ("right_knee", "RFEO"), ("left_ankle", "LTIO"), ("right_ankle", "RTIO")]
-    {
-        let k = kinsynth::input::points::find_label(&pts.labels, output).expect("the model output");
-        let j = sk.joints.iter().position(|x| x.name == joint).expect("solved");
-        let (mut sum, mut n) = (0.0, 0.0);
-        for f in 0..sk.frame_count {
-            if let (Some(p), Some(m)) = (sk.joint_positions(f), pts.positions[k][f]) {
-                sum += (p[j].coords - m).norm();
-                n += 1.0;
-            }
-        }
-        let mean = sum / n;
-        println!("plug-in-gait: solved {joint} is {:.1} mm from the model's {output} (mean of {n} frames)", mean * 1e3);
+    for (joint, output) in MODEL_CENTRES {
+        let (mean, line, n) = mean_distance(&sk, &pts, joint, output);
+        println!(
+            "plug-in-gait: solved {joint} is {:.1} mm from the model's {output}, which is {:.1} mm from its axis (mean of {n} frames)",
+            mean * 1e3,
+            line * 1e3
+        );
         // A functional centre on the axis (the point nearest the joint before it) and the model's
         // centre (half the measured knee or ankle width in from the lateral marker) differ by
         // centimetres; the ankle's axis rests on the toe marker alone in this file.
         let bound = if joint.ends_with("knee") { 0.06 } else { 0.1 };
         assert!(mean < bound, "{joint}: {mean} m from {output}");
+    }
+}
+
+/// The model's own segment frames (PELO PELA PELL PELP, LFEO ...) as the point set: the solved
+/// knees and ankles against the model's centres, which are those frames' origins.
+#[test]
+fn plug_in_gait_segment_outputs_give_the_models_centres() {
+    let (sk, notes, pts) = solve_with("c3dorg_plugingait_gait-pig.c3d", Some("vicon-segments"));
+    assert_set("vicon-segments", &notes, "vicon-segments");
+    assert_human("vicon-segments", &sk);
+    for (joint, output) in MODEL_CENTRES {
+        let (mean, line, n) = mean_distance(&sk, &pts, joint, output);
+        println!(
+            "vicon-segments: solved {joint} is {:.1} mm from the model's {output}, which is {:.1} mm from its axis (mean of {n} frames)",
+            mean * 1e3,
+            line * 1e3
+        );
+        // The model's knee and ankle also turn about other axes (3–4° off the hinge), and the
+        // hinge fitted to that motion passes centimetres from the model's centre.
+        assert!(line < 0.03 && mean < 0.06, "{joint}: {output} is {mean} m off, {line} m from the axis");
     }
 }
