@@ -17,11 +17,18 @@ fn cells(line: &str) -> Vec<&str> {
 pub fn parse(path: &Path, text: &str) -> Result<Points> {
     let bad = |line: usize, field: &str, m: String| Error::input(path, Location::field(field).with_line(line), m);
     let lines: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
-    if lines.len() < 5 || !lines[0].starts_with("PathFileType") {
+    if !lines.first().is_some_and(|l| l.starts_with("PathFileType")) {
         return Err(Error::input(
             path,
             Location::default().with_line(1),
             "not a TRC file: it does not start with PathFileType",
+        ));
+    }
+    if lines.len() < 5 {
+        return Err(Error::input(
+            path,
+            Location::default().with_line(lines.len()),
+            "the header ends early: a TRC file has five header lines before the data",
         ));
     }
     let keys = cells(lines[1]);
