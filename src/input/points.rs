@@ -101,6 +101,8 @@ pub fn orient(points: &mut Points, upper: &[usize], lower: &[usize]) -> Result<(
     }
     let axis = (0..3).max_by(|&a, &b| up[a].abs().total_cmp(&up[b].abs())).unwrap_or(1);
     let sign = if up[axis] < 0.0 { -1.0 } else { 1.0 };
+    // A reader that knew both (a C3D's) has said them in its own notes.
+    let said = points.units.is_some() && points.y_up == Some(true);
     let y_up = points.y_up.unwrap_or(false);
     type Turn = (fn(Vector3<f64>) -> Vector3<f64>, &'static str);
     let turn: Option<Turn> = if y_up || up == Vector3::zeros() {
@@ -124,13 +126,16 @@ pub fn orient(points: &mut Points, upper: &[usize], lower: &[usize]) -> Result<(
             }
             points.notes.push(format!("points stand along {what}"));
         }
+        (None, Some(true)) if said => {}
         (None, Some(true)) => points.notes.push("points are Y up, as the file says".into()),
         (None, _) => points.notes.push("points stand along Y".into()),
     }
     // Units: the file's own, else the unit that makes the body's extent human.
     let scale = match &points.units {
         Some((s, name)) => {
-            points.notes.push(format!("point units {name}, as the file says"));
+            if !said {
+                points.notes.push(format!("point units {name}, as the file says"));
+            }
             *s
         }
         None => {
