@@ -173,8 +173,9 @@ fn point_sigma(track: &[Option<Vector3<f64>>]) -> f64 {
     if d.len() < 12 {
         return 1e-4;
     }
-    d.sort_by(f64::total_cmp);
-    (d[d.len() / 2] / (0.674_489_75 * 70f64.sqrt())).max(1e-5)
+    let mid = d.len() / 2;
+    let (_, median, _) = d.select_nth_unstable_by(mid, f64::total_cmp);
+    (*median / (0.674_489_75 * 70f64.sqrt())).max(1e-5)
 }
 
 /// Noise factor of the centre value of a quadratic fit over `2h + 1` evenly spaced samples.
@@ -218,8 +219,43 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
     let n = track.len();
     let cut = 6.0 * sigma + 0.005;
     let mut used: Vec<bool> = track.iter().map(Option::is_some).collect();
+    // Weights of the value at the centre for a window with every sample, with and without the
+    // centre's own: most windows are full, and a weighted sum is all they need.
+    let weights = |leave_out: bool| -> Option<Vec<f64>> {
+        let mut m = Moments::default();
+        for k in -(h as i64)..=(h as i64) {
+            if !(leave_out && k == 0) {
+                m.add(k as f64, &Vector3::zeros(), 1.0);
+            }
+        }
+        let t = &m.t;
+        let inv = Matrix3::new(t[0], t[1], t[2], t[1], t[2], t[3], t[2], t[3], t[4]).try_inverse()?;
+        Some(
+            (-(h as i64)..=(h as i64))
+                .map(|k| {
+                    if leave_out && k == 0 {
+                        0.0
+                    } else {
+                        let k = k as f64;
+                        inv[(0, 0)] + inv[(0, 1)] * k + inv[(0, 2)] * k * k
+                    }
+                })
+                .collect(),
+        )
+    };
+    let (full_in, full_out) = (weights(false), weights(true));
     let fit = |f: usize, used: &[bool], leave_out: bool| -> Option<Vector3<f64>> {
         let (lo, hi) = (f.saturating_sub(h), (f + h).min(n - 1));
+        let full = hi - lo == 2 * h && (lo..=hi).all(|g| used[g] || (leave_out && g == f));
+        if let (true, Some(w)) = (full, if leave_out { &full_out } else { &full_in }) {
+            let mut sum = Vector3::zeros();
+            for (k, g) in (lo..=hi).enumerate() {
+                if w[k] != 0.0 {
+                    sum += w[k] * track[g].expect("used samples exist");
+                }
+            }
+            return Some(sum);
+        }
         let mut m = Moments::default();
         let (mut before, mut after) = (false, false);
         for g in lo..=hi {
@@ -233,28 +269,49 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
         }
         (before && after).then(|| m.at_zero()).flatten()
     };
+    let residual = |f: usize, used: &[bool]| -> f64 {
+        match (track[f], used[f]) {
+            (Some(x), true) => fit(f, used, true).map_or(0.0, |p| (x - p).norm()),
+            _ => 0.0,
+        }
+    };
     // Each round leaves out the samples farthest from their neighbours' fit, beyond the cut
-    // and worst in their window (a jump pulls its neighbours' fits less than its own).
+    // and worst in their window (a jump pulls its neighbours' fits less than its own); only
+    // the windows around what a round left out are looked at again.
+    let mut resid: Vec<f64> = (0..n).map(|f| residual(f, &used)).collect();
+    let mut look: Vec<usize> = (0..n).collect();
     for _ in 0..4 {
-        let resid: Vec<f64> = (0..n)
-            .map(|f| match (track[f], used[f]) {
-                (Some(x), true) => fit(f, &used, true).map_or(0.0, |p| (x - p).norm()),
-                _ => 0.0,
-            })
-            .collect();
-        let mut changed = false;
-        for f in 0..n {
+        let mut out = Vec::new();
+        for &f in &look {
             if resid[f] > cut {
                 let (lo, hi) = (f.saturating_sub(h), (f + h).min(n - 1));
                 if (lo..=hi).all(|g| resid[g] <= resid[f]) {
-                    used[f] = false;
-                    changed = true;
+                    out.push(f);
                 }
             }
         }
-        if !changed {
+        if out.is_empty() {
             break;
         }
+        let mut dirty = vec![false; n];
+        for &f in &out {
+            used[f] = false;
+            for g in f.saturating_sub(h)..=(f + h).min(n - 1) {
+                dirty[g] = true;
+            }
+        }
+        look = (0..n).filter(|&g| dirty[g]).collect();
+        for &g in &look {
+            resid[g] = residual(g, &used);
+        }
+        // A frame next to a changed window may now be the worst of its own.
+        let mut wider = vec![false; n];
+        for &g in &look {
+            for k in g.saturating_sub(h)..=(g + h).min(n - 1) {
+                wider[k] = true;
+            }
+        }
+        look = (0..n).filter(|&g| wider[g]).collect();
     }
     let rejected = (0..n).filter(|&f| track[f].is_some() && !used[f]).count();
     let out = (0..n)
@@ -774,9 +831,12 @@ fn cluster_poses(
     sigma: &[f64],
 ) -> Vec<Option<Isometry3<f64>>> {
     let nf = sm[ids[0]].len();
-    let fit_all = |layout: &[Vector3<f64>]| -> Vec<Option<Isometry3<f64>>> {
+    let fit_all = |layout: &[Vector3<f64>], every: usize| -> Vec<Option<Isometry3<f64>>> {
         (0..nf)
             .map(|f| {
+                if f % every != 0 {
+                    return None;
+                }
                 let mut use_k: Vec<usize> = (0..ids.len()).filter(|&k| sm[ids[k]][f].is_some()).collect();
                 loop {
                     if use_k.len() < 3 {
@@ -801,9 +861,11 @@ fn cluster_poses(
             })
             .collect()
     };
-    let poses = fit_all(layout);
+    // The layout is averaged over at most a thousand frames spread over the capture.
+    let every = (nf / 1000).max(1);
+    let poses = fit_all(layout, every);
     let mut sums = vec![(Vector3::zeros(), 0.0); ids.len()];
-    for (f, pose) in poses.iter().enumerate() {
+    for (f, pose) in poses.iter().enumerate().step_by(every) {
         let Some(pose) = pose else { continue };
         for (k, &p) in ids.iter().enumerate() {
             if let Some(x) = sm[p][f] {
@@ -818,7 +880,7 @@ fn cluster_poses(
             *l = s / *n;
         }
     }
-    fit_all(&refined)
+    fit_all(&refined, 1)
 }
 
 /// A hinge plane that fixes a line segment's roll: per frame, the plane's normal and its
@@ -872,6 +934,17 @@ fn roll_references(
         out.push(RollReference { joint: topo.joints[j].name.clone(), normal });
     }
     out
+}
+
+/// The smallest rotation taking unit vector `a` onto unit vector `b`; `None` when they are
+/// opposite.
+fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
+    let w = 1.0 + a.dot(b);
+    if w < 1e-9 {
+        return None;
+    }
+    let v = a.cross(b);
+    Some(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, v.x, v.y, v.z)))
 }
 
 /// The rotation of a line segment in every frame: its Y axis along `d`, held to the parent by
