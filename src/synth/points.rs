@@ -964,7 +964,7 @@ fn line_rotations(
     let q0 = UnitQuaternion::rotation_between(&Vector3::y(), &d_ref)
         .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
     let base: Vec<Option<UnitQuaternion<f64>>> =
-        (0..nf).map(|f| Some(parent[f]? * UnitQuaternion::rotation_between(&d_ref, &local[f]?)? * q0)).collect();
+        (0..nf).map(|f| Some(parent[f]? * swing(&d_ref, &local[f]?)? * q0)).collect();
     if refs.is_empty() {
         return (base, None);
     }
