@@ -10,7 +10,8 @@ use kinsynth::topology::Topology;
 use std::path::PathBuf;
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/points").join(name)
+    let dir = if name.starts_with("ART") { "tests/data/c3d" } else { "tests/data/points" };
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(dir).join(name)
 }
 
 /// Reads and solves a point file as `kinsynth solve FILE` does; returns the skeleton, the
@@ -84,6 +85,16 @@ fn opensim_gait2354_trc() {
     let (sk, notes, _) = solve_file("opensim_gait2354_subject01_walk1.trc");
     assert_set("opensim", &notes, "opensim-gait2354");
     assert_human("opensim", &sk);
+}
+
+/// ART's "1 point per joint" export: the trunk's joints and the limbs' origins as single points,
+/// hands, feet and head as three.
+#[test]
+fn art_human_single_points_c3d() {
+    let (sk, notes, _) = solve_file("ART-Human_tools_integer_6dofLimbs.c3d");
+    assert_set("art", &notes, "art-human");
+    assert_eq!(sk.joints.len(), 14, "the whole human-pelvis skeleton");
+    assert_human("art", &sk);
 }
 
 #[test]

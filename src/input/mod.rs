@@ -135,7 +135,9 @@ pub fn read_points(
                 frame_rate: m.frame_rate,
                 frames: m.frames,
                 units: Some((1.0, "m".into())),
-                y_up: Some(true),
+                // POINT:Y_SCREEN is how the file is shown, not always which way is up: the
+                // points themselves decide (below).
+                y_up: None,
                 notes: m.notes,
             }
         }
@@ -180,5 +182,9 @@ pub fn read_points(
         upper = pick(&["pelvis", "hip", "thigh"]);
     }
     points::orient(&mut pts, &upper, &lower)?;
+    if matches!(InputKind::of(path)?, InputKind::C3d) {
+        // The C3D reader has said its units (and converted them) in its own note.
+        pts.notes.retain(|n| !n.starts_with("point units m,"));
+    }
     Ok((pts, roles))
 }

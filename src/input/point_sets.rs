@@ -189,24 +189,33 @@ impl PointSet {
                 }
             }
             "art-human" => {
-                let mut body = |seg: &str, b: &str| {
-                    for suffix in ["", "Y", "Z"] {
-                        add(&format!("{b}{suffix}"), marker(seg));
-                    }
-                };
-                body("pelvis", "PELV");
-                body("chest", "UTSP");
-                body("head", "HEAD");
+                // ART's bodies have their origins at the joint to the parent: a limb's origin
+                // point is that joint's centre, its +Y and +Z points are markers on it. The
+                // trunk comes as three points per body or, in "1 point per joint" exports, as
+                // the single points PELV LLSP ULSP LTSP UTSP NECK.
+                for m in ["PELV", "PELVY", "PELVZ", "LLSP", "ULSP"] {
+                    add(m, marker("pelvis"));
+                }
+                add("LTSP", joint("spine"));
+                for m in ["UTSP", "UTSPY", "UTSPZ", "LSHO", "RSHO"] {
+                    add(m, marker("chest"));
+                }
+                add("NECK", joint("neck"));
+                for m in ["HEAD", "HEADY", "HEADZ"] {
+                    add(m, marker("head"));
+                }
                 for (side, s, _) in SIDES {
-                    for (b, seg) in [
-                        ("UAR", "upper_arm"),
-                        ("LAR", "forearm"),
-                        ("HAN", "hand"),
-                        ("ULE", "thigh"),
-                        ("LLE", "shank"),
-                        ("FOO", "foot"),
+                    for (b, j, seg) in [
+                        ("UAR", "shoulder", "upper_arm"),
+                        ("LAR", "elbow", "forearm"),
+                        ("HAN", "wrist", "hand"),
+                        ("ULE", "hip", "thigh"),
+                        ("LLE", "knee", "shank"),
+                        ("FOO", "ankle", "foot"),
                     ] {
-                        body(&format!("{side}_{seg}"), &format!("{s}{b}"));
+                        add(&format!("{s}{b}"), joint(&format!("{side}_{j}")));
+                        add(&format!("{s}{b}Y"), marker(&format!("{side}_{seg}")));
+                        add(&format!("{s}{b}Z"), marker(&format!("{side}_{seg}")));
                     }
                 }
             }

@@ -110,11 +110,11 @@ pub fn orient(points: &mut Points, upper: &[usize], lower: &[usize]) -> Result<(
     } else {
         match (axis, sign > 0.0) {
             (1, true) => None,
-            (1, false) => Some((|v| Vector3::new(v.x, -v.y, -v.z), "-Y up, turned to Y up")),
-            (2, true) => Some((|v| Vector3::new(v.x, v.z, -v.y), "Z up, turned to Y up")),
-            (2, false) => Some((|v| Vector3::new(v.x, -v.z, v.y), "-Z up, turned to Y up")),
-            (0, true) => Some((|v| Vector3::new(-v.y, v.x, v.z), "X up, turned to Y up")),
-            _ => Some((|v| Vector3::new(v.y, -v.x, v.z), "-X up, turned to Y up")),
+            (1, false) => Some((|v| Vector3::new(v.x, -v.y, -v.z), "-Y, turned to Y up")),
+            (2, true) => Some((|v| Vector3::new(v.x, v.z, -v.y), "Z, turned to Y up")),
+            (2, false) => Some((|v| Vector3::new(v.x, -v.z, v.y), "-Z, turned to Y up")),
+            (0, true) => Some((|v| Vector3::new(-v.y, v.x, v.z), "X, turned to Y up")),
+            _ => Some((|v| Vector3::new(v.y, -v.x, v.z), "-X, turned to Y up")),
         }
     };
     match (&turn, points.y_up) {
@@ -220,7 +220,7 @@ mod tests {
         orient(&mut pts, &[0], &[1]).unwrap();
         let h = pts.positions[0][0].unwrap();
         assert!((h.y - 1.7).abs() < 1e-12 && h.z.abs() < 1e-12, "{h}");
-        assert!(pts.notes.iter().any(|n| n.contains("Z up")), "{:?}", pts.notes);
+        assert!(pts.notes.iter().any(|n| n.contains("along Z, turned")), "{:?}", pts.notes);
         assert!(pts.notes.iter().any(|n| n.contains("mm")), "{:?}", pts.notes);
     }
 }
