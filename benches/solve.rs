@@ -35,9 +35,8 @@ fn bench_cmu(c: &mut Criterion) {
     c.bench_function("cmu_bvh_read_and_solve", |b| {
         b.iter(|| {
             let file = kinsynth::input::bvh::read(&path).expect("readable");
-            let cap =
-                kinsynth::input::bvh::to_capture(&path, &file, &topo.segments, &Default::default()).expect("maps");
-            solve(&cap.capture, &topo, &SolveOptions { frames_at_joints: true, ..Default::default() })
+            let cap = kinsynth::input::bvh::read_bvh(&path, &file, Some(&topo), &Default::default()).expect("maps");
+            solve(&cap.capture, &cap.topology, &SolveOptions { frames_at_joints: true, ..Default::default() })
                 .expect("solvable")
         })
     });

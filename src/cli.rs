@@ -32,39 +32,47 @@ pub enum BvhUnits {
     Cm,
 }
 
-/// Units of a BVH capture's lengths.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum InputUnits {
-    M,
-    Cm,
-    Mm,
-    In,
+/// Units of a BVH capture's lengths: `m`, `cm`, `mm`, `in`, `ft` or metres per unit.
+pub fn input_units(arg: &str) -> Result<f64, String> {
+    match arg {
+        "m" => Ok(1.0),
+        "cm" => Ok(0.01),
+        "mm" => Ok(0.001),
+        "in" => Ok(0.0254),
+        "ft" => Ok(0.3048),
+        _ => match arg.parse::<f64>() {
+            Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+            _ => Err("expected m, cm, mm, in, ft or a positive number of metres per unit".into()),
+        },
+    }
 }
 
-impl InputUnits {
-    /// Metres per unit.
-    pub fn metres(self) -> f64 {
-        match self {
-            InputUnits::M => 1.0,
-            InputUnits::Cm => 0.01,
-            InputUnits::Mm => 0.001,
-            InputUnits::In => 0.0254,
-        }
-    }
+/// The up axis of a capture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Up {
+    /// A humanoid's own stance; Y otherwise.
+    Auto,
+    Y,
+    Z,
 }
 
 /// How to read a BVH or C3D capture.
 #[derive(Debug, Args)]
 pub struct CaptureArgs {
-    /// BVH only: a JSON file {"segment": "BVH joint"} for joints the built-in names do not cover.
+    /// A JSON object {"segment": "BVH joint"}, inline or in a file: which input joint plays
+    /// each segment of the topology where the humanoid roles and names do not say.
     #[arg(long)]
-    pub map: Option<PathBuf>,
+    pub map: Option<String>,
     /// C3D only: the marker set (art-human or a marker-set file).
     #[arg(long)]
     pub markers: Option<String>,
-    /// BVH only: the units of its lengths [default: guessed from the skeleton's size].
-    #[arg(long, value_enum)]
-    pub input_units: Option<InputUnits>,
+    /// BVH only: the units of its lengths, m, cm, mm, in, ft or metres per unit [default:
+    /// the standard unit that makes a humanoid 1.4-2.1 m tall; cm for other rigs].
+    #[arg(long, value_parser = input_units)]
+    pub input_units: Option<f64>,
+    /// BVH only: the up axis [default: auto, a humanoid's stance; Y for other rigs].
+    #[arg(long, value_enum, default_value = "auto")]
+    pub up: Up,
     /// Point trajectories (.trc, .csv, a C3D without --markers): what each label is, a
     /// built-in set (kinsynth, plug-in-gait, plug-in-gait-lower, vicon-segments, art-human,
     /// body25, halpe26, coco17, blazepose33) or a point-set file [default: recognised from
@@ -83,8 +91,8 @@ pub struct SolveArgs {
     pub input: PathBuf,
     #[command(flatten)]
     pub capture: CaptureArgs,
-    /// The joint tree: human, human-pelvis or a topology file [default: human for a pose
-    /// file, human-pelvis for a BVH or C3D capture].
+    /// The joint tree: auto (a BVH's own hierarchy), human, human-pelvis or a topology file
+    /// [default: human for a pose file, auto for a BVH, human-pelvis for a C3D capture].
     #[arg(long)]
     pub topology: Option<String>,
     /// Folder for skeleton.json, animation.glb, animation.bvh and fit.svg (created if missing).
@@ -115,6 +123,10 @@ pub struct SolveArgs {
     /// Leave the skinned mesh out of the glTF.
     #[arg(long)]
     pub no_mesh: bool,
+    /// BVH under --topology auto: the RMS rotation (degrees) within which a joint counts as
+    /// fixed, or one hinge axis as explaining its motion [default: from the estimated noise].
+    #[arg(long)]
+    pub hinge_tolerance_deg: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -181,6 +193,10 @@ pub struct ConvertArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub capture: CaptureArgs,
+    /// Which segments to write: auto (every BVH joint), human-pelvis (the humanoid roles) or
+    /// a topology file's segments [default: auto for a BVH, human-pelvis for a C3D capture].
+    #[arg(long)]
+    pub topology: Option<String>,
 }
 
 #[derive(Debug, Args)]

@@ -146,6 +146,7 @@ fn random_layout(topo: &Topology, rng: &mut ChaCha8Rng) -> (Vec<JointLayout>, Ve
         let range = match tj.kind {
             JointType::Spherical => (0.0, 40.0),
             JointType::Revolute => (-45.0, 45.0),
+            JointType::Fixed => (0.0, 0.0),
         };
         joints.push(JointLayout { point, axis: unit_random(rng), range });
     }
@@ -227,6 +228,12 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
                     zero_rotation: p.rotation.inverse() * c.rotation,
                 }
             }
+            JointType::Fixed => {
+                // SPEC: a fixed joint's point is its child's origin.
+                u = (p.inverse() * Point3::from(c.translation.vector)).coords;
+                v = Vector3::zeros();
+                JointKind::Fixed { rotation: p.rotation.inverse() * c.rotation }
+            }
         };
         geometry.push((kind, u, v));
     }
@@ -284,6 +291,10 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
                     hinge[j].push(th);
                     UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis_in_parent), th) * zero_rotation
                 }
+                JointKind::Fixed { rotation } => {
+                    hinge[j].push(0.0);
+                    *rotation
+                }
             };
             rel_rot[j].push(q);
             poses[tj.child] = poses[tj.parent] * Isometry3::from_parts(Translation3::from(u - q * v), q);
@@ -329,6 +340,7 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         .enumerate()
         .zip(geometry)
         .map(|((j, tj), (kind, u, v))| SolvedJoint {
+            type_choice: None,
             name: tj.name.clone(),
             parent: tj.parent,
             child: tj.child,
@@ -366,6 +378,8 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         warnings: Vec::new(),
         notes: Vec::new(),
         diagnostics: Default::default(),
+        roles: Default::default(),
+        source_names: Default::default(),
     };
     let end_points = (0..ns).map(|s| (rest[s].inverse() * Point3::from(ends[s])).coords).collect();
     Generated { capture, truth, end_points }

@@ -1,6 +1,8 @@
 //! What each subcommand does, between the parsed command line and the library.
 
-use crate::cli::{BvhUnits, Cli, Command, ConvertArgs, EvaluateArgs, GenerateArgs, GeneratePoints, SolveArgs};
+use crate::cli::{
+    BvhUnits, CaptureArgs, Cli, Command, ConvertArgs, EvaluateArgs, GenerateArgs, GeneratePoints, SolveArgs, Up,
+};
 use crate::error::Location;
 use crate::error::{Error, Result};
 use crate::export::gltf::{self, GltfOptions};
@@ -79,24 +81,28 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     let out = SolveOutputs::of(&a);
     check_solve_outputs(&a, &out)?;
     let kind = InputKind::of(&a.input)?;
-    let mut topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
-    let map = match &a.capture.map {
-        Some(m) => crate::input::read_map(m)?,
-        None => Default::default(),
-    };
+    if a.hinge_tolerance_deg.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+        return Err(Error::Usage("--hinge-tolerance-deg must be zero or more".into()));
+    }
     let progress = Progress::new(!quiet);
     progress.stage(&format!("reading {}", a.input.display()), None);
-    let units = a.capture.input_units.map(|u| u.metres());
     let points = matches!(kind, InputKind::Points(_)) || (kind == InputKind::C3d && a.capture.markers.is_none());
-    let (capture, notes, mut opts) = if points {
+    let (capture, topology, notes, roles, source_names, mut opts) = if points {
+        let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
         let (pts, roles) = crate::input::read_points(&a.input, a.capture.points.as_deref(), a.capture.fps)?;
         let pc = crate::synth::points::to_capture(&pts, &roles, &topology)?;
-        topology = pc.topology.clone();
         let opts = pc.solve_options();
-        (pc.capture, pts.notes.into_iter().chain(pc.notes).collect(), opts)
+        let notes: Vec<String> = pts.notes.into_iter().chain(pc.notes).collect();
+        (pc.capture, pc.topology, notes, Default::default(), Default::default(), opts)
     } else {
-        let (c, n) = crate::input::read_for(&a.input, &topology, &map, a.capture.markers.as_deref(), units)?;
-        (c, n, SolveOptions { frames_at_joints: kind == InputKind::Bvh, ..Default::default() })
+        let input = crate::input::read_input(&a.input, &read_options(&a.capture, a.topology.clone())?)?;
+        let opts = SolveOptions {
+            frames_at_joints: kind == InputKind::Bvh,
+            synthesize_types: input.topology.source == "auto",
+            hinge_tolerance_deg: a.hinge_tolerance_deg,
+            ..Default::default()
+        };
+        (input.capture, input.topology, input.notes, input.roles, input.source_names, opts)
     };
     print_notes(quiet, &notes);
     if let Some((dir, true)) = &out.dir {
@@ -111,6 +117,8 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
     opts.progress = progress.hook().map(|h| ProgressHook(std::sync::Arc::new(h)));
     let mut skeleton = solve(&capture, &topology, &opts)?;
     skeleton.notes = notes;
+    skeleton.roles = roles;
+    skeleton.source_names = source_names;
     if let Some((dir, _)) = &out.dir {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     }
@@ -182,10 +190,29 @@ fn check_solve_outputs(a: &SolveArgs, out: &SolveOutputs) -> Result<()> {
     }
     let mut inputs = vec![a.input.clone()];
     inputs.extend(a.topology.iter().chain(&a.capture.markers).map(PathBuf::from));
-    inputs.extend(a.capture.map.iter().cloned());
+    inputs.extend(a.capture.map.iter().filter(|m| !m.trim_start().starts_with('{')).map(PathBuf::from));
     let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
     let outs: Vec<(&str, &std::path::Path)> = outs.iter().map(|(f, p)| (*f, p.as_path())).collect();
     crate::export::outputs::check(&inputs, &outs)
+}
+
+/// What the command line says about reading a capture.
+fn read_options(c: &CaptureArgs, topology: Option<String>) -> Result<crate::input::ReadOptions> {
+    use crate::input::bvh::UpAxis;
+    Ok(crate::input::ReadOptions {
+        topology,
+        map: match &c.map {
+            Some(m) => crate::input::read_map(m)?,
+            None => Default::default(),
+        },
+        markers: c.markers.clone(),
+        units: c.input_units,
+        up: match c.up {
+            Up::Auto => UpAxis::Auto,
+            Up::Y => UpAxis::Y,
+            Up::Z => UpAxis::Z,
+        },
+    })
 }
 
 /// A file name as a relative URI: everything but unreserved characters percent-encoded.
@@ -265,52 +292,16 @@ fn run_generate(a: GenerateArgs, quiet: bool) -> Result<String> {
 
 fn run_convert(a: ConvertArgs, quiet: bool) -> Result<String> {
     let mut inputs = vec![a.input.clone()];
-    inputs.extend(a.capture.markers.iter().map(PathBuf::from).chain(a.capture.map.iter().cloned()));
+    inputs.extend(a.capture.markers.iter().map(PathBuf::from));
+    inputs.extend(a.capture.map.iter().filter(|m| !m.trim_start().starts_with('{')).map(PathBuf::from));
     let inputs: Vec<&std::path::Path> = inputs.iter().map(PathBuf::as_path).collect();
     crate::export::outputs::check(&inputs, &[("--out", &a.out)])?;
-    let map = match &a.capture.map {
-        Some(m) => crate::input::read_map(m)?,
-        None => Default::default(),
-    };
-    let capture = match InputKind::of(&a.input)? {
-        InputKind::Bvh => {
-            let mut file = crate::input::bvh::read(&a.input)?;
-            file.units = a.capture.input_units.map(|u| u.metres());
-            // The human-pelvis segments, and whatever else the map names.
-            let mut segments = Topology::human_pelvis().segments;
-            if !map.is_empty() {
-                let have = crate::input::bvh::map_segments(&file, &segments, &Default::default(), &a.input);
-                if have.is_err() {
-                    segments.retain(|s| map.contains_key(s));
-                }
-                let extra: Vec<String> = map.keys().filter(|k| !segments.contains(k)).cloned().collect();
-                segments.extend(extra);
-            }
-            let c = crate::input::bvh::to_capture(&a.input, &file, &segments, &map)?;
-            print_notes(quiet, &c.notes);
-            c.capture
-        }
-        InputKind::C3d => {
-            let Some(set) = &a.capture.markers else {
-                return Err(Error::Usage(format!(
-                    "{}: a C3D capture needs --markers art-human or a marker-set file",
-                    a.input.display()
-                )));
-            };
-            let set = crate::input::c3d::MarkerSet::from_arg(set)?;
-            let markers = crate::input::c3d::read_markers(&a.input)?;
-            let (capture, notes) = crate::input::c3d::to_capture(&a.input, &markers, &set)?;
-            print_notes(quiet, &notes);
-            capture
-        }
-        InputKind::PoseFile | InputKind::Points(_) => {
-            return Err(Error::input(
-                &a.input,
-                Location::default(),
-                "convert reads BVH (.bvh) and C3D (.c3d) captures",
-            ));
-        }
-    };
+    if matches!(InputKind::of(&a.input)?, InputKind::PoseFile | InputKind::Points(_)) {
+        return Err(Error::input(&a.input, Location::default(), "convert reads BVH (.bvh) and C3D (.c3d) captures"));
+    }
+    let input = crate::input::read_input(&a.input, &read_options(&a.capture, a.topology.clone())?)?;
+    print_notes(quiet, &input.notes);
+    let capture = input.capture;
     capture.validate()?;
     let mut staged = Staged::new();
     staged.write(&a.out, |w| crate::input::pose_json::write_json(&capture, w))?;

@@ -19,6 +19,22 @@ pub enum JointKind {
         /// the relative rotation at angle θ is `Rot(axis_in_parent, θ) · zero_rotation`.
         zero_rotation: UnitQuaternion<f64>,
     },
+    /// No motion: the child keeps `rotation` relative to the parent (in the parent's frame) in
+    /// every frame; its point is the child's origin.
+    Fixed { rotation: UnitQuaternion<f64> },
+}
+
+/// Why a joint got its type when the type was synthesized from the motion (`--topology auto`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TypeChoice {
+    /// RMS over the frames of the child's rotation relative to the parent, from its mean, in
+    /// degrees: at most `tolerance_deg` makes the joint fixed.
+    pub rotation_rms_deg: f64,
+    /// RMS over the frames of the rotation the best single hinge leaves unexplained, in
+    /// degrees: at most `tolerance_deg` makes the joint revolute.
+    pub off_axis_rms_deg: f64,
+    /// The tolerance both are held to, in degrees (from the estimated noise, or given).
+    pub tolerance_deg: f64,
 }
 
 /// One solved joint: its geometry, its motion over all frames and how well it fits.
@@ -44,6 +60,8 @@ pub struct SolvedJoint {
     pub relative_rotations: Vec<UnitQuaternion<f64>>,
     /// Revolute joints only: per frame, the absolute hinge angle in radians.
     pub hinge_angles: Vec<f64>,
+    /// Where the type was synthesized from the motion: the figures it was chosen by.
+    pub type_choice: Option<TypeChoice>,
 }
 
 impl SolvedJoint {
@@ -52,6 +70,7 @@ impl SolvedJoint {
         match self.kind {
             JointKind::Spherical => JointType::Spherical,
             JointKind::Revolute { .. } => JointType::Revolute,
+            JointKind::Fixed { .. } => JointType::Fixed,
         }
     }
 
@@ -100,6 +119,10 @@ pub struct Skeleton {
     pub warnings: Vec<Warning>,
     /// What reading the input established (a BVH's units and joint mapping, say).
     pub notes: Vec<String>,
+    /// For a humanoid capture, the segment that plays each `human-pelvis` segment.
+    pub roles: std::collections::BTreeMap<String, String>,
+    /// Segment names that differ from the input's own joint names: segment → input name.
+    pub source_names: std::collections::BTreeMap<String, String>,
     /// Per-frame figures of the fit, for the fit plot; empty unless the solve asked for them.
     pub diagnostics: Diagnostics,
 }

@@ -1,4 +1,4 @@
-//! The joint tree: segments connected by spherical and revolute joints, with the built-in
+//! The joint tree: segments connected by spherical, revolute and fixed joints, with the built-in
 //! skeletons `human` (the seed's five chains from the chest) and `human-pelvis`.
 
 use crate::capture::MAX_COORDINATE_M;
@@ -14,6 +14,8 @@ pub enum JointType {
     Spherical,
     /// One rotational degree of freedom about an axis.
     Revolute,
+    /// No degree of freedom: the child moves with the parent; its point is the child's origin.
+    Fixed,
 }
 
 impl JointType {
@@ -22,6 +24,7 @@ impl JointType {
         match self {
             JointType::Spherical => "spherical",
             JointType::Revolute => "revolute",
+            JointType::Fixed => "fixed",
         }
     }
 }
@@ -159,10 +162,11 @@ impl Topology {
             let kind = match text("type")?.as_str() {
                 "spherical" => JointType::Spherical,
                 "revolute" => JointType::Revolute,
+                "fixed" => JointType::Fixed,
                 other => {
                     return Err(bad(
                         Location::joint(&name).with_field("type"),
-                        format!("unknown joint type \"{other}\", expected \"spherical\" or \"revolute\""),
+                        format!("unknown joint type \"{other}\", expected \"spherical\", \"revolute\" or \"fixed\""),
                     ));
                 }
             };
@@ -294,6 +298,90 @@ impl Topology {
         Ok(Topology { source, segments, joints, parent_joint, child_joints, end_points, chains })
     }
 
+    /// A topology from its parts: `joints` as (name, type, parent segment, child segment),
+    /// `ends` as (leaf segment, end point in its frame in metres); `path` names it in messages.
+    pub fn from_parts(
+        source: &str,
+        root: &str,
+        joints: Vec<(String, JointType, String, String)>,
+        ends: Vec<(String, Vector3<f64>)>,
+        path: &Path,
+    ) -> Result<Topology> {
+        let specs = joints
+            .into_iter()
+            .map(|(name, kind, parent, child)| JointSpec { name, kind, parent, child, chain: None })
+            .collect();
+        Self::build(source.to_owned(), root, specs, ends, path)
+    }
+
+    /// This topology cut to the segments in `present`: the largest connected part of the tree
+    /// they form (the one nearer the root on a tie), rooted at its topmost segment. The note
+    /// says what was left out; `None` when nothing was. An error when fewer than two
+    /// connected segments are present.
+    pub fn restricted_to(&self, present: &[String]) -> Result<(Topology, Option<String>)> {
+        let ns = self.segments.len();
+        let keep: Vec<bool> = self.segments.iter().map(|s| present.contains(s)).collect();
+        if keep.iter().all(|&k| k) {
+            return Ok((self.clone(), None));
+        }
+        // Each kept segment's topmost kept ancestor reached through kept segments.
+        let mut top = vec![usize::MAX; ns];
+        for s in 0..ns {
+            if !keep[s] {
+                continue;
+            }
+            top[s] = match self.parent_joint[s] {
+                Some(j) if keep[self.joints[j].parent] => top[self.joints[j].parent],
+                _ => s,
+            };
+        }
+        let mut best: Option<(usize, usize)> = None;
+        for s in 0..ns {
+            if keep[s] && top[s] == s {
+                let size = top.iter().filter(|&&t| t == s).count();
+                if best.is_none_or(|(b, _)| size > b) {
+                    best = Some((size, s));
+                }
+            }
+        }
+        let path = Path::new(&self.source);
+        let Some((size, root)) = best.filter(|(size, _)| *size >= 2) else {
+            return Err(Error::input(
+                path,
+                Location::default(),
+                format!("the input has no two connected segments of topology {}", self.source),
+            ));
+        };
+        let _ = size;
+        let inside = |s: usize| keep[s] && top[s] == root;
+        let specs: Vec<JointSpec> = self
+            .joints
+            .iter()
+            .filter(|j| inside(j.parent) && inside(j.child))
+            .map(|j| JointSpec {
+                name: j.name.clone(),
+                kind: j.kind,
+                parent: self.segments[j.parent].clone(),
+                child: self.segments[j.child].clone(),
+                chain: j.chain.clone(),
+            })
+            .collect();
+        let ends: Vec<(String, Vector3<f64>)> = (0..ns)
+            .filter(|&s| inside(s) && self.child_joints[s].is_empty())
+            .map(|s| (self.segments[s].clone(), self.end_points[s]))
+            .collect();
+        let cut = Self::build(self.source.clone(), &self.segments[root], specs, ends, path)?;
+        let left_out: Vec<&str> = (0..ns).filter(|&s| !inside(s)).map(|s| self.segments[s].as_str()).collect();
+        let note = format!(
+            "topology {} cut to the {} segments the input has (root {}): without {}",
+            self.source,
+            cut.segments.len(),
+            cut.segments[0],
+            left_out.join(", ")
+        );
+        Ok((cut, Some(note)))
+    }
+
     /// The chain a joint is reported in: its own `chain` name, or the first chain through it.
     pub fn chain_of(&self, joint: usize) -> &str {
         if let Some(c) = &self.joints[joint].chain {
@@ -374,6 +462,35 @@ mod tests {
         let leg = t.chains.iter().find(|c| c.name == "left_leg").unwrap();
         assert_eq!(t.joints[leg.joints[0]].name, "left_hip");
         assert_eq!(t.chain_of(0), "head");
+    }
+
+    #[test]
+    fn a_topology_is_cut_to_the_segments_present() {
+        let t = Topology::human_pelvis();
+        let legs: Vec<String> = ["pelvis", "left_thigh", "left_shank", "left_foot", "right_thigh", "right_shank"]
+            .map(String::from)
+            .to_vec();
+        let (cut, note) = t.restricted_to(&legs).unwrap();
+        assert_eq!(cut.segments.len(), 6);
+        assert_eq!(cut.segments[0], "pelvis");
+        let note = note.unwrap();
+        assert!(note.contains("without chest") && note.contains("right_foot"), "{note}");
+        // The right leg's chain now ends at the shank, at its origin.
+        assert!(cut.chains.iter().any(|c| cut.segments[c.end_segment] == "right_shank"));
+        // Upper body only: the chest becomes the root.
+        let upper: Vec<String> = t
+            .segments
+            .iter()
+            .filter(|s| !s.contains("thigh") && !s.contains("shank") && !s.contains("foot") && *s != "pelvis")
+            .cloned()
+            .collect();
+        let (cut, _) = t.restricted_to(&upper).unwrap();
+        assert_eq!(cut.segments[0], "chest");
+        assert_eq!(cut.joints.len(), 7);
+        // Everything present: unchanged, no note.
+        assert!(t.restricted_to(&t.segments).unwrap().1.is_none());
+        // Nothing connected: an error.
+        assert!(t.restricted_to(&["head".to_string(), "left_foot".to_string()]).is_err());
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! Real BVH captures in (the third-party files in tests/data/bvh, listed in tests/data/SOURCES.md): every
-//! one solves end to end with human-pelvis, and the solved joints sit on the BVH's own joints,
+//! one solves end to end, and under human-pelvis the solved joints sit on the BVH's own joints,
 //! which are true rotation centres. Malformed files get an error with the line number.
 
 mod common;
@@ -36,7 +36,9 @@ fn every_shared_bvh_solves_end_to_end() {
         }
         let rep: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("skeleton.json")).unwrap()).unwrap();
-        assert_eq!(rep["root"], "pelvis");
+        // `auto`: the file's own root, named as in the file.
+        let root = bvh::read(&data(f)).unwrap().joints[0].name.clone();
+        assert_eq!(rep["root"].as_str().unwrap(), bvh::sanitized_names(&[root])[0]);
         assert!(rep["notes"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("BVH units taken as")));
     }
 }
@@ -47,7 +49,9 @@ fn joint_errors(file: &str) -> (BTreeMap<String, f64>, Vec<String>) {
     let path = data(file);
     let topo = Topology::human_pelvis();
     let b = bvh::read(&path).unwrap();
-    let cap = bvh::to_capture(&path, &b, &topo.segments, &BTreeMap::new()).unwrap().capture;
+    let read = bvh::read_bvh(&path, &b, Some(&topo), &Default::default()).unwrap();
+    assert_eq!(read.topology.segments, topo.segments, "{file}: every human-pelvis segment found by the roles");
+    let cap = read.capture;
     let sk = solve(&cap, &topo, &SolveOptions { frames_at_joints: true, ..Default::default() }).unwrap();
     // The report's own positions (forward kinematics of the solved skeleton) against the BVH
     // joints: the clavicles, multi-joint spines and 3-DOF elbows of these skeletons are not in
@@ -99,20 +103,36 @@ fn solved_joints_sit_on_the_bvh_joints() {
     }
 }
 
+/// The note `BVH joints: pelvis=Hips, ...` as a map.
+fn mapping(notes: &[String]) -> BTreeMap<String, String> {
+    let line = notes.iter().find_map(|n| n.strip_prefix("BVH joints: ")).expect("a mapping note");
+    line.split(", ").filter_map(|p| p.split_once('=')).map(|(a, b)| (a.to_owned(), b.to_owned())).collect()
+}
+
 #[test]
-fn mixamo_names_with_colons_map_and_a_map_file_overrides() {
-    let b = bvh::read(&data("mixamo_test_freebvh.bvh")).unwrap();
+fn mixamo_names_with_colons_map_and_a_map_overrides() {
+    let path = data("mixamo_test_freebvh.bvh");
+    let b = bvh::read(&path).unwrap();
     assert!(b.joints.iter().any(|j| j.name == "mixamorig:LeftForeArm"));
     let topo = Topology::human_pelvis();
-    let map = bvh::map_segments(&b, &topo.segments, &BTreeMap::new(), Path::new("m.bvh")).unwrap();
-    let chest = topo.segments.iter().position(|s| s == "chest").unwrap();
-    assert_eq!(b.joints[map[chest]].name, "mixamorig:Spine2");
+    let read = bvh::read_bvh(&path, &b, Some(&topo), &Default::default()).unwrap();
+    let m = mapping(&read.notes);
+    assert_eq!(m["chest"], "mixamorig:Spine2");
+    assert_eq!(m["left_upper_arm"], "mixamorig:LeftArm");
+    assert_eq!(m["right_foot"], "mixamorig:RightFoot");
     let explicit = BTreeMap::from([("chest".to_string(), "mixamorig:Spine1".to_string())]);
-    let map = bvh::map_segments(&b, &topo.segments, &explicit, Path::new("m.bvh")).unwrap();
-    assert_eq!(b.joints[map[chest]].name, "mixamorig:Spine1");
+    let opts = bvh::BvhOptions { map: explicit, ..Default::default() };
+    let read = bvh::read_bvh(&path, &b, Some(&topo), &opts).unwrap();
+    assert_eq!(mapping(&read.notes)["chest"], "mixamorig:Spine1");
     let missing = BTreeMap::from([("chest".to_string(), "NoSuchJoint".to_string())]);
-    let e = bvh::map_segments(&b, &topo.segments, &missing, Path::new("m.bvh")).unwrap_err().to_string();
+    let opts = bvh::BvhOptions { map: missing, ..Default::default() };
+    let e = bvh::read_bvh(&path, &b, Some(&topo), &opts).unwrap_err().to_string();
     assert!(e.contains("segment chest") && e.contains("NoSuchJoint"), "{e}");
+    // Under auto the names are kept, made safe: `mixamorig:LeftArm` is `mixamorig_LeftArm`.
+    let read = bvh::read_bvh(&path, &b, None, &Default::default()).unwrap();
+    assert_eq!(read.roles["left_upper_arm"], "mixamorig_LeftArm");
+    assert_eq!(read.source_names["mixamorig_LeftArm"], "mixamorig:LeftArm");
+    assert_eq!(read.topology.segments.len(), b.joints.len());
 }
 
 #[test]
@@ -121,7 +141,7 @@ fn units_are_guessed_and_can_be_given() {
     let d = dir.path();
     let input = data("mocapbank_test_mocapbank.bvh");
     for (args, note) in
-        [(vec![], "BVH units taken as cm"), (vec!["--input-units", "in"], "BVH units taken as given (0.0254 m each")]
+        [(vec![], "BVH units taken as cm"), (vec!["--input-units", "in"], "BVH units given: 0.0254 m each")]
     {
         let mut a = vec!["solve", input.to_str().unwrap(), "--report", "r.json", "--quiet"];
         a.extend(args);
@@ -137,27 +157,62 @@ fn units_are_guessed_and_can_be_given() {
 fn convert_writes_a_pose_file_that_solves() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let r =
-        kinsynth(d, &["convert", data("mocapbank_test_mocapbank.bvh").to_str().unwrap(), "--out", "p.json", "--quiet"]);
+    let r = kinsynth(
+        d,
+        &[
+            "convert",
+            data("mocapbank_test_mocapbank.bvh").to_str().unwrap(),
+            "--topology",
+            "human-pelvis",
+            "--out",
+            "p.json",
+            "--quiet",
+        ],
+    );
     assert_eq!(r.code, 0, "{}", r.stderr);
     let r = kinsynth(d, &["solve", "p.json", "--topology", "human-pelvis", "--report", "r.json", "--quiet"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
 }
 
 #[test]
-fn an_unmapped_segment_lists_what_the_file_has() {
+fn unmapped_segments_are_listed_at_once_with_what_the_file_has() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let text = "HIERARCHY\nROOT Base\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n JOINT Arm\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0 0 0 0 0 0 0\n0 0 0 0 0 0 10 0 0\n";
     std::fs::write(d.join("tiny.bvh"), text).unwrap();
-    let r = kinsynth(d, &["solve", "tiny.bvh", "--out-dir", "out"]);
+    let r = kinsynth(d, &["solve", "tiny.bvh", "--topology", "human-pelvis", "--out-dir", "out"]);
     assert_eq!(r.code, 1, "{}", r.stderr);
     assert!(
-        r.stderr.contains("tiny.bvh") && r.stderr.contains("segment pelvis") && r.stderr.contains("Base, Arm"),
+        r.stderr.contains("tiny.bvh")
+            && r.stderr.contains("segments pelvis, chest, left_thigh")
+            && r.stderr.contains("right_hand;")
+            && r.stderr.contains("Base, Arm"),
         "{}",
         r.stderr
     );
     assert!(!d.join("out").exists() || common::files(&d.join("out")).is_empty());
+    // An inline map names them; the part it maps is solved, the rest cut away with a note.
+    let r = kinsynth(
+        d,
+        &[
+            "solve",
+            "tiny.bvh",
+            "--topology",
+            "human-pelvis",
+            "--map",
+            r#"{"pelvis": "Base", "chest": "Arm"}"#,
+            "--report",
+            "r.json",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("note: topology human-pelvis cut to the 2 segments"), "{}", r.stderr);
+    // Under auto (the default) the file's own two joints are the skeleton.
+    let r = kinsynth(d, &["solve", "tiny.bvh", "--report", "a.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rep: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("a.json")).unwrap()).unwrap();
+    assert_eq!(rep["root"], "Base");
+    assert_eq!(rep["joints"][0]["name"], "Arm");
 }
 
 #[test]

@@ -116,12 +116,27 @@ fn wrong_format_and_version_are_rejected() {
 }
 
 #[test]
-fn a_missing_segment_is_named() {
+fn a_missing_segment_cuts_the_topology_with_a_note() {
+    // Issue 10: a topology meets what the input has (legs only, one arm) instead of failing.
     let dir = tempfile::tempdir().unwrap();
     let mut v = pose_json(5);
     v["segments"].as_object_mut().unwrap().remove("left_hand");
     write(dir.path(), "p.json", &v);
-    assert_rejected(dir.path(), &["solve", "p.json"], &["p.json", "segment left_hand", "missing"]);
+    let r = kinsynth(dir.path(), &["solve", "p.json", "--report", "r.json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("note: topology human cut to the 13 segments the input has (root chest): without left_hand"),
+        "{}",
+        r.stderr
+    );
+    let rep: Value = serde_json::from_slice(&std::fs::read(dir.path().join("r.json")).unwrap()).unwrap();
+    assert!(!rep["joints"].as_array().unwrap().iter().any(|j| j["name"] == "left_wrist"));
+    // With nothing connected left, the segments the topology needs are named.
+    let mut v = pose_json(5);
+    let segs = v["segments"].as_object_mut().unwrap();
+    segs.retain(|k, _| k == "head");
+    write(dir.path(), "q.json", &v);
+    assert_rejected(dir.path(), &["solve", "q.json"], &["q.json", "segment chest", "missing"]);
 }
 
 #[test]

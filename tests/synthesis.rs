@@ -189,7 +189,9 @@ fn the_reference_frame_is_the_zero_of_every_angle() {
     for (j, joint) in sk.joints.iter().enumerate() {
         match joint.kind {
             kinsynth::JointKind::Revolute { .. } => assert_eq!(sk.angle_from_reference(j, 120), 0.0),
-            kinsynth::JointKind::Spherical => assert!(sk.rotation_from_reference(j, 120).angle() < 1e-12),
+            kinsynth::JointKind::Spherical | kinsynth::JointKind::Fixed { .. } => {
+                assert!(sk.rotation_from_reference(j, 120).angle() < 1e-12)
+            }
         }
     }
     let r = kinsynth::export::report::build(&sk);

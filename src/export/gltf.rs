@@ -7,7 +7,7 @@
 //! one animation, linear, one key per frame.
 
 use super::rig::{NodeKind, Rig};
-use crate::skeleton::Skeleton;
+use crate::skeleton::{JointKind, Skeleton};
 use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 use nalgebra::{Isometry3, Matrix4, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
@@ -191,7 +191,14 @@ pub fn build(
 
     // Animation: times, the root's translation, every root and joint node's rotation.
     let times: Vec<f32> = (0..nf).map(|f| (f as f64 / sk.frame_rate) as f32).collect();
-    let animated: Vec<usize> = (0..nn).filter(|&i| !matches!(rig.nodes[i].kind, NodeKind::End(_))).collect();
+    // A fixed joint's node does not animate: it keeps its rest rotation.
+    let animated: Vec<usize> = (0..nn)
+        .filter(|&i| match rig.nodes[i].kind {
+            NodeKind::End(_) => false,
+            NodeKind::Joint(j) => !matches!(sk.joints[j].kind, JointKind::Fixed { .. }),
+            _ => true,
+        })
+        .collect();
     let mut rotations: Vec<Vec<f32>> = vec![Vec::with_capacity(4 * nf); animated.len()];
     let mut root_t: Vec<f32> = Vec::with_capacity(3 * nf);
     for f in 0..nf {

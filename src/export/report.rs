@@ -26,6 +26,9 @@ pub struct Report {
     /// What reading the input established (a BVH's units and joint mapping, say).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub notes: Vec<String>,
+    /// For a humanoid capture, the segment playing each `human-pelvis` segment.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub roles: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -53,6 +56,18 @@ pub struct ReportJoint {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotations: Option<Vec<[f64; 4]>>,
     pub positions: Vec<Option<[f64; 3]>>,
+    /// The child segment's name in the input where kinsynth had to change it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_name: Option<String>,
+    /// Where the type was synthesized from the motion (`--topology auto`): the RMS rotation
+    /// from the mean (degrees; at most the tolerance makes it fixed), the RMS rotation off the
+    /// best hinge axis (degrees; at most the tolerance makes it revolute) and the tolerance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_rms_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub off_axis_rms_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hinge_tolerance_deg: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -177,9 +192,11 @@ pub fn build(sk: &Skeleton) -> Report {
                 JointKind::Revolute { axis_in_parent, axis_in_child, .. } => {
                     (Some(*axis_in_parent), Some(*axis_in_child))
                 }
-                JointKind::Spherical => (None, None),
+                JointKind::Spherical | JointKind::Fixed { .. } => (None, None),
             };
             let revolute = axis_p.is_some();
+            let spherical = matches!(joint.kind, JointKind::Spherical);
+            let choice = joint.type_choice;
             ReportJoint {
                 name: joint.name.clone(),
                 kind: joint.joint_type().name().into(),
@@ -194,7 +211,7 @@ pub fn build(sk: &Skeleton) -> Report {
                 axis_reference: axis_p.map(|a| arr(&(parent_ref.rotation * a))),
                 residual_rms_m: joint.residual_rms_m,
                 angles: revolute.then(|| (0..nf).map(|f| sk.angle_from_reference(j, f)).collect()),
-                rotations: (!revolute).then(|| {
+                rotations: spherical.then(|| {
                     (0..nf)
                         .map(|f| {
                             let q = sk.rotation_from_reference(j, f);
@@ -203,6 +220,10 @@ pub fn build(sk: &Skeleton) -> Report {
                         .collect()
                 }),
                 positions,
+                source_name: sk.source_names.get(&topo.segments[joint.child]).cloned(),
+                rotation_rms_deg: choice.map(|c| c.rotation_rms_deg),
+                off_axis_rms_deg: choice.map(|c| c.off_axis_rms_deg),
+                hinge_tolerance_deg: choice.map(|c| c.tolerance_deg),
             }
         })
         .collect();
@@ -287,6 +308,7 @@ pub fn build(sk: &Skeleton) -> Report {
         fit,
         warnings: sk.warnings.iter().map(|w| w.text.clone()).collect(),
         notes: sk.notes.clone(),
+        roles: sk.roles.clone(),
     }
 }
 

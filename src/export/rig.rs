@@ -123,7 +123,9 @@ impl Rig {
                 JointKind::Revolute { axis_in_parent, .. } => {
                     frame(&(reference[joint.parent].rotation * axis_in_parent), &dir, true)
                 }
-                JointKind::Spherical => frame(&(reference[joint.child].rotation * Vector3::x()), &dir, false),
+                JointKind::Spherical | JointKind::Fixed { .. } => {
+                    frame(&(reference[joint.child].rotation * Vector3::x()), &dir, false)
+                }
             };
             let parent = topo.previous_joint(j).map(|p| p + 1).unwrap_or(0);
             nodes.push(RigNode {

@@ -1,14 +1,15 @@
 //! BVH captures: a reader of our own (names with `:` or spaces, CRLF, tabs, blank lines, six
 //! channels on any joint, any rotation order, motion in f64) that reports the line of any
-//! problem, and the mapping of BVH joints onto a topology's segments.
+//! problem; and ([`decide`]) what kinsynth decides for it: topology, units, up axis.
 //!
 //! Each segment's pose is the world frame of the BVH joint mapped to it: its origin the
 //! joint's position, its axes the joint's rotated axes.
 
-use crate::capture::{Capture, SegmentTrack};
+mod decide;
+pub use decide::{BvhOptions, BvhRead, UpAxis, guess_units, read_bvh, sanitized_names};
+
 use crate::error::{Error, Location, Result};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use std::collections::BTreeMap;
 use std::path::Path;
 
 /// One BVH channel.
@@ -29,6 +30,8 @@ pub struct BvhJoint {
     /// Index of this joint's first channel in a motion line.
     pub first_channel: usize,
     pub line: usize,
+    /// The OFFSET of this joint's End Site, in the file's units, where it has one.
+    pub end_site: Option<Vector3<f64>>,
 }
 
 /// A parsed BVH file.
@@ -157,6 +160,7 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
                     channels: Vec::new(),
                     first_channel: 0,
                     line: n,
+                    end_site: None,
                 });
                 pending = Some((Some(joints.len() - 1), false));
             }
@@ -188,7 +192,12 @@ pub fn parse(path: &Path, text: &str) -> Result<Bvh> {
                 );
                 match stack.last() {
                     Some(Some(j)) => joints[*j].offset = v,
-                    Some(None) => {}
+                    Some(None) => {
+                        // An End Site's offset: the chain's end in its joint's frame.
+                        if let Some(Some(j)) = stack.iter().rev().nth(1) {
+                            joints[*j].end_site.get_or_insert(v);
+                        }
+                    }
                     None => return Err(lines.err(n, "OFFSET outside a joint")),
                 }
             }
@@ -330,207 +339,4 @@ impl Bvh {
         }
         out
     }
-
-    /// The skeleton's height at rest (offsets only), in the file's units.
-    pub fn rest_height(&self) -> f64 {
-        let mut pos: Vec<Vector3<f64>> = Vec::with_capacity(self.joints.len());
-        for j in &self.joints {
-            let p = j.parent.map(|p| pos[p]).unwrap_or_else(Vector3::zeros) + j.offset;
-            pos.push(p);
-        }
-        let ys = pos.iter().map(|p| p.y);
-        let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
-        let extent = pos.iter().fold(0.0f64, |m, p| m.max((p - pos[0]).norm()));
-        (hi - lo).max(extent)
-    }
-}
-
-/// The units a BVH skeleton's size suggests, as (metres per unit, name): a person is 1–2.2 m.
-pub fn guess_units(height: f64) -> (f64, &'static str) {
-    if height > 40.0 && height < 260.0 {
-        (0.01, "cm")
-    } else if height > 15.0 && height <= 40.0 {
-        (0.0254, "inches")
-    } else if height >= 260.0 {
-        (0.001, "mm")
-    } else {
-        (1.0, "m")
-    }
-}
-
-/// A joint name without a namespace or Mixamo prefix, lower case: `mixamorig:LeftArm`,
-/// `mixamorig_LeftArm`, `Human1:LeftArm` all become `leftarm`.
-pub fn plain_name(name: &str) -> String {
-    let base = name.rsplit(':').next().unwrap_or(name);
-    let lower = base.to_ascii_lowercase();
-    let lower = lower.strip_prefix("mixamorig_").map(str::to_owned).unwrap_or(lower);
-    lower.replace([' ', '-', '.'], "_")
-}
-
-/// Candidate BVH names (plain, lower case) per human-pelvis segment, most specific first.
-fn candidates(segment: &str) -> Vec<String> {
-    let side = if segment.starts_with("left_") {
-        Some("left")
-    } else if segment.starts_with("right_") {
-        Some("right")
-    } else {
-        None
-    };
-    let limb = segment.trim_start_matches("left_").trim_start_matches("right_");
-    let (s, l) = match side {
-        Some("left") => ("left", "l"),
-        _ => ("right", "r"),
-    };
-    let names: Vec<String> = match (side, limb) {
-        (None, "pelvis") => vec!["hips".into(), "hip".into(), "pelvis".into(), "root".into()],
-        (None, "head") => vec!["head".into()],
-        (Some(_), "upper_arm") => vec![
-            format!("{s}arm"),
-            format!("{s}uparm"),
-            format!("{s}upperarm"),
-            format!("upperarm_{l}"),
-            format!("{l}_upperarm"),
-            format!("{s}shoulder"),
-        ],
-        (Some(_), "forearm") => vec![
-            format!("{s}forearm"),
-            format!("{s}lowarm"),
-            format!("{s}lowerarm"),
-            format!("{s}elbow"),
-            format!("lowerarm_{l}"),
-            format!("{l}_forearm"),
-        ],
-        (Some(_), "hand") => vec![format!("{s}hand"), format!("{s}wrist"), format!("hand_{l}"), format!("{l}_hand")],
-        (Some(_), "thigh") => vec![
-            format!("{s}upleg"),
-            format!("{s}upperleg"),
-            format!("{s}thigh"),
-            format!("{s}hip"),
-            format!("thigh_{l}"),
-            format!("{l}_thigh"),
-        ],
-        (Some(_), "shank") => vec![
-            format!("{s}leg"),
-            format!("{s}lowleg"),
-            format!("{s}lowerleg"),
-            format!("{s}shin"),
-            format!("{s}knee"),
-            format!("calf_{l}"),
-            format!("{l}_calf"),
-        ],
-        (Some(_), "foot") => vec![format!("{s}foot"), format!("{s}ankle"), format!("foot_{l}"), format!("{l}_foot")],
-        _ => vec![segment.replace('_', "")],
-    };
-    names
-}
-
-/// Maps the segments of a topology onto BVH joints: an explicit `{"segment": "BVH joint"}`
-/// map first, then the built-in spellings; `chest` is the joint the arms hang from.
-pub fn map_segments(
-    bvh: &Bvh,
-    segments: &[String],
-    explicit: &BTreeMap<String, String>,
-    path: &Path,
-) -> Result<Vec<usize>> {
-    let plain: Vec<String> = bvh.joints.iter().map(|j| plain_name(&j.name)).collect();
-    let find = |name: &str| plain.iter().position(|p| p == name);
-    let mut out = Vec::with_capacity(segments.len());
-    for seg in segments {
-        let found = if let Some(b) = explicit.get(seg) {
-            match bvh.joints.iter().position(|j| &j.name == b).or_else(|| find(&plain_name(b))) {
-                Some(i) => Some(i),
-                None => {
-                    return Err(Error::input(
-                        path,
-                        Location::segment(seg),
-                        format!("the map names BVH joint \"{b}\", which the file does not have"),
-                    ));
-                }
-            }
-        } else if seg == "chest" {
-            chest(bvh, &plain)
-        } else {
-            candidates(seg).iter().find_map(|c| find(c))
-        };
-        match found {
-            Some(i) => out.push(i),
-            None => {
-                let have: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
-                return Err(Error::input(
-                    path,
-                    Location::segment(seg),
-                    format!(
-                        "no BVH joint maps onto it; give one with --map {{\"{seg}\": \"JOINT\"}}. The file has {}",
-                        have.join(", ")
-                    ),
-                ));
-            }
-        }
-    }
-    Ok(out)
-}
-
-/// The chest: the nearest ancestor of the left upper arm that is not a collar or clavicle
-/// (nor, where the upper arm is `LeftArm`, the `LeftShoulder` clavicle).
-fn chest(bvh: &Bvh, plain: &[String]) -> Option<usize> {
-    let arm = candidates("left_upper_arm").iter().find_map(|c| plain.iter().position(|p| p == c))?;
-    let mut j = bvh.joints[arm].parent?;
-    loop {
-        let p = &plain[j];
-        let clavicle = p.contains("collar") || p.contains("clavicle") || p.ends_with("shoulder");
-        if !clavicle {
-            return Some(j);
-        }
-        j = bvh.joints[j].parent?;
-    }
-}
-
-/// What reading a BVH capture told the user.
-pub struct BvhCapture {
-    pub capture: Capture,
-    pub notes: Vec<String>,
-}
-
-/// A capture of `segments` from a BVH file: each segment the world frame of its joint.
-pub fn to_capture(
-    path: &Path,
-    bvh: &Bvh,
-    segments: &[String],
-    explicit: &BTreeMap<String, String>,
-) -> Result<BvhCapture> {
-    if bvh.frames == 0 {
-        return Err(Error::input(path, Location::default(), "the MOTION section holds no frames"));
-    }
-    let map = map_segments(bvh, segments, explicit, path)?;
-    let (scale, unit) = match bvh.units {
-        Some(s) => (s, "given"),
-        None => guess_units(bvh.rest_height()),
-    };
-    let mut tracks: Vec<SegmentTrack> =
-        segments.iter().map(|s| SegmentTrack { name: s.clone(), poses: Vec::with_capacity(bvh.frames) }).collect();
-    for f in 0..bvh.frames {
-        let world = bvh.world(f);
-        for (t, &j) in tracks.iter_mut().zip(&map) {
-            let w = world[j];
-            t.poses.push(Some(Isometry3::from_parts(Translation3::from(w.translation.vector * scale), w.rotation)));
-        }
-    }
-    let mapping: Vec<String> = segments.iter().zip(&map).map(|(s, &j)| format!("{s}={}", bvh.joints[j].name)).collect();
-    Ok(BvhCapture {
-        capture: Capture {
-            source: path.to_owned(),
-            frame_rate: 1.0 / bvh.frame_time,
-            frame_count: bvh.frames,
-            segments: tracks,
-        },
-        notes: bvh
-            .notes
-            .iter()
-            .cloned()
-            .chain([
-                format!("BVH units taken as {unit} ({scale} m each; skeleton {:.3} units tall)", bvh.rest_height()),
-                format!("BVH joints: {}", mapping.join(", ")),
-            ])
-            .collect(),
-    })
 }

@@ -5,6 +5,7 @@
 pub mod bvh;
 pub mod c3d;
 pub mod c3d_guard;
+pub mod humanoid;
 pub mod point_sets;
 pub mod points;
 pub mod points_csv;
@@ -50,10 +51,11 @@ impl InputKind {
         }
     }
 
-    /// SPEC: `human` for a pose file, `human-pelvis` for a BVH, C3D or point capture.
+    /// SPEC: `human` for a pose file, `auto` for a BVH, `human-pelvis` for a C3D or point capture.
     pub fn default_topology(self) -> &'static str {
         match self {
             InputKind::PoseFile => "human",
+            InputKind::Bvh => "auto",
             _ => "human-pelvis",
         }
     }
@@ -64,56 +66,119 @@ pub fn strip_bom(bytes: &[u8]) -> &[u8] {
     bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes)
 }
 
-/// Reads a `{"segment": "name in the capture"}` map file.
-pub fn read_map(path: &Path) -> Result<BTreeMap<String, String>> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?;
+/// Reads a `{"segment": "name in the capture"}` map: inline JSON (text starting with `{`) or
+/// the path of a file holding it.
+pub fn read_map(arg: &str) -> Result<BTreeMap<String, String>> {
+    let inline = arg.trim_start().starts_with('{');
+    let (path, bytes) = if inline {
+        (Path::new("--map"), arg.as_bytes().to_vec())
+    } else {
+        let path = Path::new(arg);
+        (path, std::fs::read(path).map_err(|source| Error::Read { path: path.to_owned(), source })?)
+    };
     serde_json::from_slice(strip_bom(&bytes)).map_err(|e| {
         Error::input(
             path,
             Location::default().with_line(e.line()),
-            format!("not a map of segment names to capture names: {e}"),
+            format!("not a JSON object of segment names to capture names: {e}"),
         )
     })
 }
 
-/// Reads any supported capture for `topology`: what a BVH capture's joints were mapped onto
-/// and what its units were taken as come back as notes.
-pub fn read_for(
-    path: &Path,
-    topology: &Topology,
-    map: &BTreeMap<String, String>,
-    markers: Option<&str>,
-    bvh_units: Option<f64>,
-) -> Result<(Capture, Vec<String>)> {
-    match InputKind::of(path)? {
-        InputKind::PoseFile => Ok((pose_json::read(path)?, Vec::new())),
-        InputKind::Bvh => {
-            let mut file = bvh::read(path)?;
-            file.units = bvh_units;
-            let c = bvh::to_capture(path, &file, &topology.segments, map)?;
-            Ok((c.capture, c.notes))
-        }
-        InputKind::Points(_) => Err(Error::Usage(format!(
-            "{}: point trajectories are read with read_points, not as segment poses",
+/// How to read a capture: what the command line says.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// `auto`, `human`, `human-pelvis` or a topology file; `None` for the input's default.
+    pub topology: Option<String>,
+    /// `{"segment": "name in the capture"}` overrides.
+    pub map: BTreeMap<String, String>,
+    /// C3D: the marker set.
+    pub markers: Option<String>,
+    /// BVH: metres per unit, when given.
+    pub units: Option<f64>,
+    /// BVH: the up axis.
+    pub up: bvh::UpAxis,
+}
+
+/// A capture read for solving: the capture, the topology to solve it with and what reading
+/// decided.
+#[derive(Debug, Clone)]
+pub struct Input {
+    pub capture: Capture,
+    pub topology: Topology,
+    pub notes: Vec<String>,
+    /// For a humanoid BVH under `auto`: `human-pelvis` segment → segment name.
+    pub roles: BTreeMap<String, String>,
+    /// Segment names that differ from the input's: segment → the input's name.
+    pub source_names: BTreeMap<String, String>,
+    /// A BVH's units as read, metres per unit.
+    pub units_m: Option<f64>,
+}
+
+/// Reads any supported capture, chosen by its extension, with the topology it is to be
+/// solved with: a BVH's own hierarchy under `auto`, any topology cut to the segments the
+/// input has (with a note).
+pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<Input> {
+    let kind = InputKind::of(path)?;
+    let arg = opts.topology.as_deref().unwrap_or(kind.default_topology());
+    if arg == "auto" && kind != InputKind::Bvh {
+        return Err(Error::Usage(format!(
+            "{}: --topology auto takes the skeleton from a BVH file's hierarchy; give human, human-pelvis or a topology file",
             path.display()
-        ))),
+        )));
+    }
+    if kind == InputKind::Bvh {
+        let mut file = bvh::read(path)?;
+        let topology = if arg == "auto" { None } else { Some(Topology::from_arg(arg)?) };
+        let options = bvh::BvhOptions { units: opts.units.or(file.units), up: opts.up, map: opts.map.clone() };
+        file.units = options.units;
+        let r = bvh::read_bvh(path, &file, topology.as_ref(), &options)?;
+        return Ok(Input {
+            capture: r.capture,
+            topology: r.topology,
+            notes: r.notes,
+            roles: r.roles,
+            source_names: r.source_names,
+            units_m: Some(r.units_m),
+        });
+    }
+    let topology = Topology::from_arg(arg)?;
+    let (capture, mut notes) = match kind {
         InputKind::C3d => {
-            let Some(set) = markers else {
+            let Some(set) = opts.markers.as_deref() else {
                 return Err(Error::Usage(format!(
                     "{}: a C3D capture needs --markers art-human or a marker-set file",
                     path.display()
                 )));
             };
             let set = c3d::MarkerSet::from_arg(set)?;
-            c3d::to_capture(path, &c3d::read_markers(path)?, &set)
+            c3d::to_capture(path, &c3d::read_markers(path)?, &set)?
         }
-    }
+        InputKind::Points(_) => {
+            return Err(Error::Usage(format!(
+                "{}: point trajectories are read with read_points, not as segment poses",
+                path.display()
+            )));
+        }
+        _ => (pose_json::read(path)?, Vec::new()),
+    };
+    // Cut to what is measured; where too little is for any cut, the solve names what is missing.
+    let present: Vec<String> =
+        capture.segments.iter().filter(|s| s.poses.iter().any(Option::is_some)).map(|s| s.name.clone()).collect();
+    let topology = match topology.restricted_to(&present) {
+        Ok((t, note)) => {
+            notes.extend(note);
+            t
+        }
+        Err(_) => topology,
+    };
+    Ok(Input { capture, topology, notes, roles: BTreeMap::new(), source_names: BTreeMap::new(), units_m: None })
 }
 
 /// Reads any supported capture file, chosen by its extension, for its default topology.
 pub fn read_capture(path: &Path) -> Result<Capture> {
-    let topo = Topology::from_arg(InputKind::of(path)?.default_topology())?;
-    read_for(path, &topo, &BTreeMap::new(), Some("art-human"), None).map(|(c, _)| c)
+    let opts = ReadOptions { markers: Some("art-human".into()), ..Default::default() };
+    read_input(path, &opts).map(|i| i.capture)
 }
 
 /// Reads point trajectories (TRC, CSV, or the points of a C3D file), works out what each label

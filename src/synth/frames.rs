@@ -89,6 +89,7 @@ fn dof(kind: &JointKind) -> usize {
     match kind {
         JointKind::Spherical => 3,
         JointKind::Revolute { .. } => 1,
+        JointKind::Fixed { .. } => 0,
     }
 }
 
@@ -114,10 +115,11 @@ impl Layout {
 /// One joint's part of the factored normal matrix: its twists `S` (6×d), `U = A S` with A
 /// the articulated matrix of its child's subtree, and `D⁻¹` with `D = Sᵀ A S` plus prior
 /// and damping (d×d). A spherical joint's S is `[I; [c]×]`, known from its centre c; a
-/// revolute joint's is one twist, and only the first column of U and entry of D⁻¹ count.
+/// revolute joint's is one twist, and only the first column of U and entry of D⁻¹ count; a
+/// fixed joint has none and passes its child's matrix to its parent unchanged.
 #[derive(Clone, Copy)]
 struct JointFactor {
-    revolute: bool,
+    dof: usize,
     center: Vector3<f64>,
     twist: Vector6<f64>,
     u: Matrix6x3<f64>,
@@ -261,7 +263,7 @@ impl<'a> FrameSolver<'a> {
         let factors = geom
             .iter()
             .map(|g| JointFactor {
-                revolute: matches!(g.kind, JointKind::Revolute { .. }),
+                dof: dof(&g.kind),
                 center: Vector3::zeros(),
                 twist: Vector6::zeros(),
                 u: Matrix6x3::zeros(),
@@ -446,6 +448,7 @@ impl<'a> FrameSolver<'a> {
                     self.axis[j] = w;
                     self.g[o] = w.dot(&t);
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
         let o = self.layout.root_offset;
@@ -482,6 +485,7 @@ impl<'a> FrameSolver<'a> {
                     cost += w * r * r;
                     self.g[o] += w * r;
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
         cost
@@ -508,7 +512,10 @@ impl<'a> FrameSolver<'a> {
             let prior = self.prior_w[j];
             let target = &mut self.art[parent];
             *target += a;
-            if f.revolute {
+            if f.dof == 0 {
+                continue;
+            }
+            if f.dof == 1 {
                 let (w, c) = (self.axis[j], self.center[j]);
                 let v = c.cross(&w);
                 let s = Vector6::new(w.x, w.y, w.z, v.x, v.y, v.z);
@@ -562,7 +569,9 @@ impl<'a> FrameSolver<'a> {
             let Link { parent, child, offset } = self.links[j];
             let f = &self.factors[j];
             let b = self.bias[child];
-            let pass = if f.revolute {
+            let pass = if f.dof == 0 {
+                b
+            } else if f.dof == 1 {
                 let y = f.d_inv[(0, 0)] * (f.twist.dot(&b) + self.g[offset]);
                 self.y[j] = Vector3::new(y, 0.0, 0.0);
                 b - f.u.column(0) * y
@@ -589,7 +598,9 @@ impl<'a> FrameSolver<'a> {
             let Link { parent, child, offset } = self.links[j];
             let f = &self.factors[j];
             let vp = self.vel[parent];
-            if f.revolute {
+            if f.dof == 0 {
+                self.vel[child] = vp;
+            } else if f.dof == 1 {
                 let delta = -(f.d_inv[(0, 0)] * f.u.column(0).dot(&vp) + self.y[j].x);
                 self.vel[child] = vp + f.twist * delta;
                 self.dx[offset] = delta;
@@ -645,6 +656,7 @@ impl<'a> FrameSolver<'a> {
                     st.angles[j] += dx[o];
                     st.rotations[j] = exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j];
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
         let o = self.layout.root_offset;
@@ -777,6 +789,10 @@ impl<'a> FrameSolver<'a> {
         st.clone_from(held);
         self.prior.clone_from(held);
         for (j, joint) in self.topo.joints.iter().enumerate() {
+            if let JointKind::Fixed { rotation } = &self.geom[j].kind {
+                st.rotations[j] = *rotation;
+                continue;
+            }
             let (Some(p), Some(c)) = (&meas[joint.parent], &meas[joint.child]) else { continue };
             if !(used[joint.parent] && used[joint.child]) {
                 continue;
@@ -813,6 +829,7 @@ impl<'a> FrameSolver<'a> {
                     st.angles[j] = prev + crate::skeleton::wrap_angle(a - prev);
                     st.rotations[j] = UnitQuaternion::from_axis_angle(&axis, st.angles[j]) * zero_rotation;
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
         if used[0] {
@@ -1024,6 +1041,7 @@ mod tests {
             match geo.kind {
                 JointKind::Spherical => (0..3).for_each(|k| t[o + k] = rot(Vector3::ith(k, 1.0), c)),
                 JointKind::Revolute { .. } => t[o] = rot(solver.axis[j], c),
+                JointKind::Fixed { .. } => {}
             }
         }
         let o = solver.layout.root_offset;
@@ -1153,6 +1171,7 @@ mod tests {
                             UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), st.angles[j])
                                 * zero_rotation;
                     }
+                    JointKind::Fixed { .. } => {}
                 }
             }
             solver.hold(&st);

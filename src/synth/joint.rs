@@ -380,6 +380,7 @@ pub fn at_child_origin(name: &str, child_name: &str, s: &JointSamples, kind: cra
         crate::topology::JointType::Revolute => {
             JointKind::Revolute { axis_in_parent: q * Vector3::x(), axis_in_child: Vector3::x(), zero_rotation: q }
         }
+        crate::topology::JointType::Fixed => JointKind::Fixed { rotation: q },
     };
     JointFit {
         kind,
@@ -405,6 +406,40 @@ pub fn at_child_origin(name: &str, child_name: &str, s: &JointSamples, kind: cra
 /// `1 frame`, `3 frames`.
 fn plural_frames(n: usize) -> String {
     if n == 1 { "1 frame".to_owned() } else { format!("{n} frames") }
+}
+
+/// A fixed joint: the child's mean rotation relative to the parent, and SPEC's point, the
+/// child's origin (`u` its mean position in the parent's frame, `v` zero). The residual is the
+/// RMS distance of that origin from its mean.
+pub fn fit_fixed(s: &JointSamples) -> JointFit {
+    let w = vec![1.0; s.relative.len()];
+    let (u, v) = still_joint(s, &w);
+    let rotation = mean_rotation(s.relative.iter().map(|r| &r.rotation));
+    let r: Vec<f64> = s.relative.iter().map(|rel| (rel.translation.vector - u).norm()).collect();
+    JointFit {
+        kind: JointKind::Fixed { rotation },
+        residual_rms_m: rms(&r, &w),
+        outlier_frames: Vec::new(),
+        scales: (f64::INFINITY, None),
+        fixed: true,
+        point_from_motion: false,
+        u,
+        v,
+        warnings: Vec::new(),
+    }
+}
+
+/// The chordal mean of rotations (the normalised sum of quaternions on one side of the
+/// double cover); the identity for none.
+pub fn mean_rotation<'a>(qs: impl Iterator<Item = &'a UnitQuaternion<f64>>) -> UnitQuaternion<f64> {
+    let mut sum = nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0);
+    let mut first: Option<nalgebra::Quaternion<f64>> = None;
+    for q in qs {
+        let q = *q.quaternion();
+        let f = *first.get_or_insert(q);
+        sum += if q.dot(&f) < 0.0 { -q } else { q };
+    }
+    nalgebra::Unit::try_new(sum, 1e-12).unwrap_or_else(UnitQuaternion::identity)
 }
 
 /// The twist angle of `q` about the unit `axis` (swing-twist decomposition), in (−π, π].

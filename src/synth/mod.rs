@@ -10,6 +10,7 @@
 //! 3. Every frame is then solved over the whole tree at once ([`frames`]): root pose and all
 //!    joint angles, weighted by each segment's noise, with glitches left out.
 
+pub mod classify;
 pub mod frames;
 pub mod joint;
 pub mod noise;
@@ -19,7 +20,9 @@ pub mod screw;
 
 use crate::capture::Capture;
 use crate::error::{Error, Location, Result};
-use crate::skeleton::{Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, Warning, WarningKind};
+use crate::skeleton::{
+    Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, TypeChoice, Warning, WarningKind,
+};
 use crate::topology::{JointType, Topology};
 use frames::{FrameSolver, FrameState, JointGeometry};
 use joint::JointSamples;
@@ -46,6 +49,11 @@ pub struct SolveOptions {
     /// too short to determine it is put at its child's origin, with a warning, rather than
     /// being an error.
     pub frames_at_joints: bool,
+    /// Synthesize each joint's type from its motion (fixed, revolute or spherical) instead
+    /// of taking the topology's.
+    pub synthesize_types: bool,
+    /// The tolerance of that choice, in degrees, instead of the one the noise gives.
+    pub hinge_tolerance_deg: Option<f64>,
     /// Keep the per-frame figures of the fit ([`Diagnostics`]) for the fit plot.
     pub diagnostics: bool,
     /// Told the number of frames solved so far while the frames are solved.
@@ -78,6 +86,7 @@ fn min_frames(kind: JointType) -> usize {
     match kind {
         JointType::Spherical => 3,
         JointType::Revolute => 2,
+        JointType::Fixed => 1,
     }
 }
 
@@ -163,6 +172,28 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         _ => meas.iter().map(|m| noise::estimate(m)).collect(),
     };
     let mut warnings = Vec::new();
+    let mut choices: Vec<Option<TypeChoice>> = vec![None; topo.joints.len()];
+    let synthesized;
+    let topo = if opts.synthesize_types {
+        let mut t = topo.clone();
+        for (j, tj) in t.joints.iter_mut().enumerate() {
+            let relative: Vec<UnitQuaternion<f64>> = (0..nf)
+                .filter_map(|f| match (&meas[tj.parent][f], &meas[tj.child][f]) {
+                    (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
+                    _ => None,
+                })
+                .collect();
+            let tolerance =
+                opts.hinge_tolerance_deg.unwrap_or_else(|| classify::tolerance_deg(noise[tj.parent], noise[tj.child]));
+            let (kind, choice) = classify::classify(&relative, tolerance);
+            tj.kind = kind;
+            choices[j] = Some(choice);
+        }
+        synthesized = t;
+        &synthesized
+    } else {
+        topo
+    };
 
     // Joint by joint, outward from the root.
     let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
@@ -221,6 +252,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
                     opts.frames_at_joints,
                 )
             }
+            JointType::Fixed => joint::fit_fixed(samples),
         };
         fit.outlier_frames = fit.outliers_in(&all);
         warnings.extend(fit.warnings.iter().cloned());
@@ -336,9 +368,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             center_in_child: geom[j].v,
             residual_rms_m: fits[j].residual_rms_m,
             relative_rotations: std::mem::take(&mut motion.rotations[j]),
+            type_choice: choices[j],
             hinge_angles: match fits[j].kind {
                 JointKind::Revolute { .. } => std::mem::take(&mut motion.angles[j]),
-                JointKind::Spherical => Vec::new(),
+                JointKind::Spherical | JointKind::Fixed { .. } => Vec::new(),
             },
         })
         .collect();
@@ -363,6 +396,8 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         warnings,
         notes: Vec::new(),
         diagnostics,
+        roles: Default::default(),
+        source_names: Default::default(),
     };
     check_finite(&skeleton, path)?;
     Ok(skeleton)
@@ -453,7 +488,7 @@ fn diagnostics(
                 .collect(),
         );
         off_axis_deg.push(match &g.kind {
-            JointKind::Spherical => Vec::new(),
+            JointKind::Spherical | JointKind::Fixed { .. } => Vec::new(),
             JointKind::Revolute { axis_in_parent, zero_rotation, .. } => pairs
                 .map(|pc| {
                     pc.map(|(p, c)| {
@@ -506,6 +541,7 @@ fn first_state(topo: &Topology, geom: &[JointGeometry], meas: &[&[Option<Isometr
             .unwrap_or_else(UnitQuaternion::identity);
         match &geom[j].kind {
             JointKind::Spherical => st.rotations.push(rel),
+            JointKind::Fixed { rotation } => st.rotations.push(*rotation),
             JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                 let a = joint::twist_about(&(rel * zero_rotation.inverse()), axis_in_parent);
                 st.angles[j] = a;
@@ -755,6 +791,7 @@ fn bridge_left_out(
                         UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
                             * zero_rotation;
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
         if !any {
@@ -818,6 +855,7 @@ fn fill_unobserved(geom: &[JointGeometry], motion: &mut frames::Motion) {
                         UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
                             * zero_rotation;
                 }
+                JointKind::Fixed { .. } => {}
             }
         }
     }

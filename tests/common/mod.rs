@@ -74,6 +74,8 @@ pub fn baselines(g: &Generated, topo: &Topology) -> (f64, f64, f64) {
                 a.push(baseline::axis_angle(&dir, axis_in_parent));
                 l.push(baseline::line_distance(&truth.center_in_parent, &on, &dir));
             }
+            // A fixed joint has no baseline to compare with.
+            JointKind::Fixed { .. } => {}
         }
     }
     (rms(&c), rms(&a), rms(&l))

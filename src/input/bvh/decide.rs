@@ -1,0 +1,485 @@
+//! What kinsynth decides for a BVH capture (SPEC "Real captures"): the topology (the file's
+//! own hierarchy under `auto`, or a given one mapped through the humanoid roles, the names
+//! and `--map`), the units, the up axis. Every decision comes back as a note.
+
+use super::Bvh;
+use crate::capture::{Capture, SegmentTrack};
+use crate::error::{Error, Location, Result};
+use crate::input::humanoid::{self, Humanoid, Posed, RestTree};
+use crate::topology::{JointType, Topology};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Where a capture's up axis comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum UpAxis {
+    /// A humanoid's own stance (along ±X, ±Y or ±Z); anything else is taken as Y-up.
+    #[default]
+    Auto,
+    Y,
+    /// Z-up, converted as SPEC's pose files are: (x, y, z) → (x, z, −y).
+    Z,
+}
+
+/// How to read a BVH capture.
+#[derive(Debug, Clone, Default)]
+pub struct BvhOptions {
+    /// Metres per file unit; `None` decides from the skeleton.
+    pub units: Option<f64>,
+    pub up: UpAxis,
+    /// `{"segment": "BVH joint"}`: overrides for a given topology.
+    pub map: BTreeMap<String, String>,
+}
+
+/// A BVH capture read for a topology.
+#[derive(Debug, Clone)]
+pub struct BvhRead {
+    pub capture: Capture,
+    /// The topology to solve: the file's own (`auto`), or the given one cut to what the file has.
+    pub topology: Topology,
+    pub notes: Vec<String>,
+    /// For a humanoid under `auto`: `human-pelvis` segment → segment name.
+    pub roles: BTreeMap<String, String>,
+    /// Segment names that differ from the file's joint names: segment → BVH joint name.
+    pub source_names: BTreeMap<String, String>,
+    /// The units the file was read in, metres per unit.
+    pub units_m: f64,
+}
+
+/// Standard units, metres per unit, tried in this order for a humanoid's height.
+const UNITS: [(&str, f64); 6] =
+    [("cm", 0.01), ("in", 0.0254), ("m", 1.0), ("mm", 0.001), ("ft", 0.3048), ("CMU's 1/0.45 in", 0.0254 / 0.45)];
+/// A humanoid's height range in metres that a standard unit must give.
+const HUMAN_HEIGHT_M: (f64, f64) = (1.4, 2.1);
+/// How far outside that range a skeleton's joint extent may fall for a unit to count.
+const UNIT_SLACK: f64 = 1.15;
+/// The height a humanoid no standard unit fits is scaled to.
+const HUMAN_PRIOR_M: f64 = 1.7;
+/// At most this many joint names are quoted in a message.
+const NAMES_QUOTED: usize = 24;
+
+/// The standard unit that makes a body `height` units tall a person (1.4–2.1 m, 15 % either
+/// way), else the one that comes nearest: (metres per unit, name).
+pub fn guess_units(height: f64) -> (f64, &'static str) {
+    let outside = |m: f64| {
+        let t = height * m;
+        (HUMAN_HEIGHT_M.0 / t).max(t / HUMAN_HEIGHT_M.1).max(1.0)
+    };
+    let (name, m) = UNITS.iter().min_by(|a, b| outside(a.1).total_cmp(&outside(b.1))).expect("units listed");
+    (*m, name)
+}
+
+/// Joint and segment names as SPEC allows them (`[A-Za-z0-9_]`, 1–63 bytes), unique: other
+/// characters become `_`, long names are cut, repeats get `_2`, `_3`, ….
+pub fn sanitized_names(names: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::with_capacity(names.len());
+    for n in names {
+        let mut s: String = n.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
+        if s.is_empty() {
+            s = "joint".into();
+        }
+        s.truncate(63);
+        let mut candidate = s.clone();
+        let mut k = 2;
+        while out.contains(&candidate) {
+            let tail = format!("_{k}");
+            let mut base = s.clone();
+            base.truncate(63 - tail.len());
+            candidate = base + &tail;
+            k += 1;
+        }
+        out.push(candidate);
+    }
+    out
+}
+
+/// Joint names for a message: the first [`NAMES_QUOTED`], then how many more.
+fn quoted(names: &[&str]) -> String {
+    let mut s = names.iter().take(NAMES_QUOTED).copied().collect::<Vec<_>>().join(", ");
+    if names.len() > NAMES_QUOTED {
+        s.push_str(&format!(" and {} more", names.len() - NAMES_QUOTED));
+    }
+    s
+}
+
+impl Bvh {
+    /// Rest positions of every joint (offsets only) and of their End Sites, in file units.
+    pub fn rest(&self) -> (Vec<Vector3<f64>>, Vec<Option<Vector3<f64>>>) {
+        let mut pos: Vec<Vector3<f64>> = Vec::with_capacity(self.joints.len());
+        for j in &self.joints {
+            pos.push(j.parent.map(|p| pos[p]).unwrap_or_else(Vector3::zeros) + j.offset);
+        }
+        let ends = self.joints.iter().zip(&pos).map(|(j, p)| j.end_site.map(|e| p + e)).collect();
+        (pos, ends)
+    }
+
+    /// The humanoid the hierarchy's shape shows, if it is one.
+    pub fn humanoid(&self) -> Option<Humanoid> {
+        let names: Vec<String> = self.joints.iter().map(|j| j.name.clone()).collect();
+        let parents: Vec<Option<usize>> = self.joints.iter().map(|j| j.parent).collect();
+        let (positions, end_sites) = self.rest();
+        // Up to 64 frames spread over the capture.
+        let every = (self.frames / 64).max(1);
+        let poses: Vec<Posed> = (0..self.frames)
+            .step_by(every)
+            .map(|f| {
+                let w = self.world(f);
+                Posed {
+                    joints: w.iter().map(|x| x.translation.vector).collect(),
+                    end_sites: self
+                        .joints
+                        .iter()
+                        .zip(&w)
+                        .map(|(j, x)| j.end_site.map(|e| (x * Point3::from(e)).coords))
+                        .collect(),
+                }
+            })
+            .collect();
+        humanoid::find(
+            &RestTree { names: &names, parents: &parents, positions: &positions, end_sites: &end_sites },
+            &poses,
+        )
+    }
+}
+
+/// The world rotation that turns `up` (a unit axis, ±X, ±Y or ±Z) to +Y, and its name.
+fn turn_to_y(up: &Vector3<f64>) -> (UnitQuaternion<f64>, &'static str) {
+    let half = std::f64::consts::FRAC_PI_2;
+    let k = up.iamax();
+    let s = up[k].signum();
+    match (k, s > 0.0) {
+        (0, true) => (UnitQuaternion::from_axis_angle(&Vector3::z_axis(), half), "+X"),
+        (0, false) => (UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -half), "-X"),
+        (1, true) => (UnitQuaternion::identity(), "+Y"),
+        (1, false) => (UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI), "-Y"),
+        (_, true) => (UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -half), "+Z"),
+        (_, false) => (UnitQuaternion::from_axis_angle(&Vector3::x_axis(), half), "-Z"),
+    }
+}
+
+/// Reads `bvh` for `topology` (`None`: `auto`, the file's own hierarchy).
+pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhOptions) -> Result<BvhRead> {
+    if bvh.frames == 0 {
+        return Err(Error::input(path, Location::default(), "the MOTION section holds no frames"));
+    }
+    // What the parser accepted leniently comes first.
+    let mut notes = bvh.notes.clone();
+    let human = bvh.humanoid();
+    let (positions, ends) = bvh.rest();
+    let extent = {
+        let all: Vec<&Vector3<f64>> = positions.iter().chain(ends.iter().flatten()).collect();
+        let lo = all.iter().fold(Vector3::repeat(f64::INFINITY), |m, p| m.inf(p));
+        let hi = all.iter().fold(Vector3::repeat(f64::NEG_INFINITY), |m, p| m.sup(p));
+        (hi - lo).max()
+    };
+
+    // Units.
+    let scale = match (opts.units, &human) {
+        (Some(s), _) => {
+            let size = human.as_ref().map_or(extent, |h| h.height) * s;
+            notes.push(format!("BVH units given: {s} m each; the skeleton is {size:.2} m tall"));
+            s
+        }
+        (None, Some(h)) => {
+            // A skeleton's joints span a little less than the person (the soles and the
+            // crown lie beyond them): a unit within 15 % of the range still counts.
+            let outside = |m: f64| {
+                let t = h.height * m;
+                (HUMAN_HEIGHT_M.0 / t).max(t / HUMAN_HEIGHT_M.1).max(1.0)
+            };
+            let fits = UNITS
+                .iter()
+                .filter(|(_, m)| outside(*m) < UNIT_SLACK)
+                .min_by(|a, b| outside(a.1).total_cmp(&outside(b.1)));
+            match fits {
+                Some((name, m)) => {
+                    notes.push(format!(
+                        "BVH units taken as {name} ({m} m each): the humanoid is {:.2} m tall",
+                        h.height * m
+                    ));
+                    *m
+                }
+                None => {
+                    let m = HUMAN_PRIOR_M / h.height.max(1e-12);
+                    notes.push(format!(
+                        "BVH units taken as {m:.6} m each (a human prior): no standard unit makes the humanoid, {:.4} units tall, 1.4-2.1 m; it is scaled to {HUMAN_PRIOR_M} m",
+                        h.height
+                    ));
+                    m
+                }
+            }
+        }
+        (None, None) => {
+            notes.push(format!(
+                "BVH units taken as cm (0.01 m each): the skeleton is not a humanoid, so its size says nothing; it spans {:.2} m (--input-units to change)",
+                extent * 0.01
+            ));
+            0.01
+        }
+    };
+
+    // Up axis.
+    let (turn, up_note) = match (opts.up, &human) {
+        (UpAxis::Y, _) => (UnitQuaternion::identity(), "up axis Y as given".to_owned()),
+        (UpAxis::Z, _) => (turn_to_y(&Vector3::z()).0, "up axis Z as given: turned to Y-up".to_owned()),
+        (UpAxis::Auto, Some(h)) => {
+            let (turn, name) = turn_to_y(&h.up);
+            let note = if name == "+Y" {
+                "the humanoid stands along +Y: kept Y-up".to_owned()
+            } else {
+                format!("the humanoid stands along {name}: turned to Y-up (--up y to keep the file's axes)")
+            };
+            (turn, note)
+        }
+        (UpAxis::Auto, None) => {
+            (UnitQuaternion::identity(), "up axis taken as Y (not a humanoid; --up z for Z-up)".to_owned())
+        }
+    };
+    notes.push(up_note);
+
+    let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
+    let safe = sanitized_names(&names);
+    let source_names: BTreeMap<String, String> =
+        safe.iter().zip(&names).filter(|(s, n)| s != n).map(|(s, n)| (s.clone(), n.clone())).collect();
+    let roles: BTreeMap<String, String> = human
+        .as_ref()
+        .map(|h| h.roles.iter().map(|(r, &j)| (r.to_string(), safe[j].clone())).collect())
+        .unwrap_or_default();
+    if let Some(h) = &human {
+        let mut list: Vec<String> = h.roles.iter().map(|(r, &j)| format!("{r}={}", names[j])).collect();
+        list.sort();
+        notes.push(format!(
+            "a humanoid by the hierarchy's shape (left and right from the {}): {}",
+            h.sides_from,
+            list.join(", ")
+        ));
+    }
+
+    // The topology and which BVH joint each of its segments is.
+    let (topology, joints_of) = match topology {
+        None => {
+            if !source_names.is_empty() {
+                let mut l: Vec<String> = source_names.iter().map(|(s, n)| format!("\"{n}\" as {s}")).collect();
+                let more = l.len().saturating_sub(8);
+                l.truncate(8);
+                notes.push(format!(
+                    "joint names changed to letters, digits and _: {}{}",
+                    l.join(", "),
+                    if more > 0 { format!(" and {more} more") } else { String::new() }
+                ));
+            }
+            let t = own_topology(path, bvh, &safe, scale)?;
+            // The topology orders segments from the root outwards, breadth first; a single
+            // body's End Site segment is the root's frame carried to the End Site.
+            let joints = t.segments.iter().map(|s| safe.iter().position(|n| n == s).unwrap_or(0)).collect();
+            if bvh.joints.len() == 1 {
+                notes.push(format!(
+                    "a single rigid body: its End Site is segment {} on a joint of its own",
+                    site_name(&safe)
+                ));
+            }
+            let root = moving_root(bvh);
+            if root != 0 {
+                let above: Vec<&str> = (0..bvh.joints.len())
+                    .filter(|&k| !t.segments.contains(&safe[k]))
+                    .map(|k| bvh.joints[k].name.as_str())
+                    .collect();
+                notes.push(format!(
+                    "{} never turns and {} translates below it: the skeleton starts at {}",
+                    above.join(", "),
+                    names[root],
+                    names[root]
+                ));
+            }
+            (t, joints)
+        }
+        Some(t) => map_topology(path, bvh, t, &safe, &human, opts, &mut notes)?,
+    };
+    if topology.source != "auto" {
+        let mapping: Vec<String> =
+            topology.segments.iter().zip(&joints_of).map(|(s, &j)| format!("{s}={}", names[j])).collect();
+        notes.push(format!("BVH joints: {}", mapping.join(", ")));
+    }
+
+    let mut tracks: Vec<SegmentTrack> = topology
+        .segments
+        .iter()
+        .map(|s| SegmentTrack { name: s.clone(), poses: Vec::with_capacity(bvh.frames) })
+        .collect();
+    let turn_iso = Isometry3::from_parts(Translation3::identity(), turn);
+    for f in 0..bvh.frames {
+        let world = bvh.world(f);
+        for (k, (t, &j)) in tracks.iter_mut().zip(&joints_of).enumerate() {
+            let mut w = world[j];
+            if bvh.joints.len() == 1 && k == 1 {
+                w *= Translation3::from(bvh.joints[0].end_site.unwrap_or_else(Vector3::zeros));
+            }
+            let scaled = Isometry3::from_parts(Translation3::from(w.translation.vector * scale), w.rotation);
+            t.poses.push(Some(turn_iso * scaled));
+        }
+    }
+    let auto = topology.source == "auto";
+    Ok(BvhRead {
+        capture: Capture {
+            source: path.to_owned(),
+            frame_rate: 1.0 / bvh.frame_time,
+            frame_count: bvh.frames,
+            segments: tracks,
+        },
+        topology,
+        notes,
+        roles: if auto { roles } else { BTreeMap::new() },
+        source_names: if auto { source_names } else { BTreeMap::new() },
+        units_m: scale,
+    })
+}
+
+/// The file's own hierarchy as a topology: every joint a segment, the joint into it named
+/// after it (types decided later from the motion), End Sites as chain ends, in metres.
+fn own_topology(path: &Path, bvh: &Bvh, names: &[String], scale: f64) -> Result<Topology> {
+    if bvh.joints.len() < 2 {
+        // A single rigid body (a prop): its End Site becomes a segment of its own on a
+        // joint that the motion will find fixed, so that the body has a chain to show.
+        let site = site_name(names);
+        return Topology::from_parts(
+            "auto",
+            &names[0],
+            vec![(site.clone(), JointType::Spherical, names[0].clone(), site)],
+            Vec::new(),
+            path,
+        );
+    }
+    let root = moving_root(bvh);
+    let inside = |mut i: usize| loop {
+        if i == root {
+            return true;
+        }
+        match bvh.joints[i].parent {
+            Some(p) => i = p,
+            None => return false,
+        }
+    };
+    let joints: Vec<(String, JointType, String, String)> = bvh
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != root && inside(*i))
+        .filter_map(|(i, j)| {
+            j.parent.map(|p| (names[i].clone(), JointType::Spherical, names[p].clone(), names[i].clone()))
+        })
+        .collect();
+    let has_children: Vec<bool> = {
+        let mut v = vec![false; bvh.joints.len()];
+        for j in &bvh.joints {
+            if let Some(p) = j.parent {
+                v[p] = true;
+            }
+        }
+        v
+    };
+    let ends: Vec<(String, Vector3<f64>)> = bvh
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !has_children[*i])
+        .filter_map(|(i, j)| j.end_site.map(|e| (names[i].clone(), e * scale)))
+        .collect();
+    Topology::from_parts("auto", &names[root], joints, ends, path)
+}
+
+/// The joint the file's motion starts from: the root, or below a root that never turns (a
+/// `joint_Root` that only slides, above `Hips` with position channels of their own) its only
+/// child, where that child has position channels: a joint that translates relative to its
+/// parent is no rotational joint, and a root that never turns loses no rotation.
+pub fn moving_root(bvh: &Bvh) -> usize {
+    let mut root = 0;
+    loop {
+        let kids: Vec<usize> = (0..bvh.joints.len()).filter(|&k| bvh.joints[k].parent == Some(root)).collect();
+        let j = &bvh.joints[root];
+        let still = (0..j.channels.len()).filter(|&c| matches!(j.channels[c], super::Channel::Rotation(_))).all(|c| {
+            let v0 = bvh.motion[j.first_channel + c];
+            (0..bvh.frames).all(|f| bvh.motion[f * bvh.channels + j.first_channel + c] == v0)
+        });
+        let translates = |k: usize| bvh.joints[k].channels.iter().any(|c| matches!(c, super::Channel::Position(_)));
+        match kids.as_slice() {
+            [k] if still && translates(*k) => root = *k,
+            _ => return root,
+        }
+    }
+}
+
+/// The name of a single-joint file's End Site segment.
+fn site_name(names: &[String]) -> String {
+    let mut base = names[0].clone();
+    base.truncate(58);
+    base + "_site"
+}
+
+/// A given topology's segments as BVH joints: `--map` first, then the humanoid roles, then a
+/// joint of the same name. Segments the file lacks are cut away (with a note) as long as a
+/// connected part is left; otherwise the error lists every segment that is missing.
+fn map_topology(
+    path: &Path,
+    bvh: &Bvh,
+    topology: &Topology,
+    safe: &[String],
+    human: &Option<Humanoid>,
+    opts: &BvhOptions,
+    notes: &mut Vec<String>,
+) -> Result<(Topology, Vec<usize>)> {
+    let find =
+        |name: &str| bvh.joints.iter().position(|j| j.name == name).or_else(|| safe.iter().position(|s| s == name));
+    let mut found: BTreeMap<String, usize> = BTreeMap::new();
+    let mut missing = Vec::new();
+    for seg in &topology.segments {
+        let j = if let Some(b) = opts.map.get(seg) {
+            match find(b) {
+                Some(j) => Some(j),
+                None => {
+                    let have: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+                    return Err(Error::input(
+                        path,
+                        Location::segment(seg),
+                        format!(
+                            "the map names BVH joint \"{b}\", which the file does not have; it has {}",
+                            quoted(&have)
+                        ),
+                    ));
+                }
+            }
+        } else {
+            human.as_ref().and_then(|h| h.roles.get(seg.as_str()).copied()).or_else(|| find(seg))
+        };
+        match j {
+            Some(j) => {
+                found.insert(seg.clone(), j);
+            }
+            None => missing.push(seg.clone()),
+        }
+    }
+    let present: Vec<String> = found.keys().cloned().collect();
+    let cut = if missing.is_empty() { Ok((topology.clone(), None)) } else { topology.restricted_to(&present) };
+    match cut {
+        Ok((t, note)) => {
+            if let Some(n) = note {
+                notes.push(n);
+            }
+            let joints = t.segments.iter().map(|s| found[s]).collect();
+            Ok((t, joints))
+        }
+        Err(_) => {
+            let have: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
+            Err(Error::input(
+                path,
+                Location::default(),
+                format!(
+                    "no BVH joint maps onto segments {}; give them with --map '{{\"{}\": \"JOINT\", ...}}' (a file or inline JSON). The file has {}",
+                    missing.join(", "),
+                    missing[0],
+                    quoted(&have)
+                ),
+            ))
+        }
+    }
+}

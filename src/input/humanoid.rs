@@ -1,0 +1,340 @@
+//! Humanoids recognised from the shape of a joint hierarchy, not from name tables: two
+//! mirrored pairs of limbs (legs and arms) and a head chain from a trunk. Names only tell
+//! left from right (`Left…`/`Right…`, `l…`/`r…`, `…_L`/`…_R`, `L`/`R` words); where they do
+//! not, the side relative to the facing direction does.
+//!
+//! Works on any tree of joints with rest positions (a BVH's offsets), in the file's units.
+
+use nalgebra::Vector3;
+use std::collections::BTreeMap;
+
+/// A joint hierarchy at rest: joints ordered parents first.
+pub struct RestTree<'a> {
+    pub names: &'a [String],
+    pub parents: &'a [Option<usize>],
+    /// Each joint's rest position, in the file's units and axes.
+    pub positions: &'a [Vector3<f64>],
+    /// Each joint's End Site point (rest, same frame), where it has one.
+    pub end_sites: &'a [Option<Vector3<f64>>],
+}
+
+/// The joints and End Sites placed in one frame of the capture (file units and axes).
+#[derive(Debug, Clone)]
+pub struct Posed {
+    pub joints: Vec<Vector3<f64>>,
+    pub end_sites: Vec<Option<Vector3<f64>>>,
+}
+
+/// What the hierarchy showed.
+#[derive(Debug, Clone)]
+pub struct Humanoid {
+    /// `human-pelvis` segment → joint index.
+    pub roles: BTreeMap<&'static str, usize>,
+    /// The direction the body stands along over the frames (feet to head, unit), in the
+    /// file's axes.
+    pub up: Vector3<f64>,
+    /// The crown's height over the lowest point of the legs along `up`, the largest over the
+    /// frames, in the file's units.
+    pub height: f64,
+    /// How left was told from right: `"names"` or `"geometry"`.
+    pub sides_from: &'static str,
+}
+
+/// A limb chain: the joints from a limb's first joint outward, each step to the child with the
+/// deepest subtree.
+fn main_chain(first: usize, children: &[Vec<usize>], depth: &[usize]) -> Vec<usize> {
+    let mut chain = vec![first];
+    let mut j = first;
+    while let Some(&c) = children[j].iter().max_by_key(|&&c| depth[c]) {
+        chain.push(c);
+        j = c;
+    }
+    chain
+}
+
+/// Left or right from a name, if the name says.
+fn side_of(name: &str) -> Option<bool> {
+    let base = name.rsplit(':').next().unwrap_or(name);
+    let lower = base.to_ascii_lowercase();
+    if lower.contains("left") {
+        return Some(true);
+    }
+    if lower.contains("right") {
+        return Some(false);
+    }
+    // Words split at non-alphanumerics and at lower-to-upper case changes.
+    let mut words: Vec<String> = Vec::new();
+    let mut cur = String::new();
+    let mut prev_lower = false;
+    for c in base.chars() {
+        if !c.is_ascii_alphanumeric() {
+            if !cur.is_empty() {
+                words.push(std::mem::take(&mut cur));
+            }
+            prev_lower = false;
+            continue;
+        }
+        if c.is_ascii_uppercase() && prev_lower && !cur.is_empty() {
+            words.push(std::mem::take(&mut cur));
+        }
+        prev_lower = c.is_ascii_lowercase();
+        cur.push(c.to_ascii_lowercase());
+    }
+    if !cur.is_empty() {
+        words.push(cur);
+    }
+    if words.iter().any(|w| w == "l") {
+        return Some(true);
+    }
+    if words.iter().any(|w| w == "r") {
+        return Some(false);
+    }
+    None
+}
+
+/// Which of two mirrored names is the left one, if the names say: `Some(true)` when `a` is.
+fn left_of_names(a: &str, b: &str) -> Option<bool> {
+    match (side_of(a), side_of(b)) {
+        (Some(x), Some(y)) if x != y => return Some(x),
+        _ => {}
+    }
+    // `lThigh`/`rThigh`, `LHipJoint`/`RHipJoint`, `thighl`/`thighr`: one letter apart.
+    let (la, lb) = (a.to_ascii_lowercase(), b.to_ascii_lowercase());
+    if la.len() == lb.len() && la.len() > 1 {
+        let first = (&la[..1], &lb[..1]);
+        if la[1..] == lb[1..] {
+            match first {
+                ("l", "r") => return Some(true),
+                ("r", "l") => return Some(false),
+                _ => {}
+            }
+        }
+        let n = la.len() - 1;
+        if la[..n] == lb[..n] {
+            match (&la[n..], &lb[n..]) {
+                ("l", "r") => return Some(true),
+                ("r", "l") => return Some(false),
+                _ => {}
+            }
+        }
+    }
+    None
+}
+
+/// The thigh/shank/foot or upper arm/forearm/hand of a limb chain: the limb ends at the
+/// first joint where the chain branches (fingers, toes) or at its last joint, brought back
+/// over short bones (a toe, a hand after the wrist) until the bone into it is at least half
+/// the longest before it; the two joints before that end are the long bones.
+fn limb_roles(chain: &[usize], children: &[Vec<usize>], tree: &RestTree) -> Option<[usize; 3]> {
+    let bone = |k: usize| (tree.positions[chain[k + 1]] - tree.positions[chain[k]]).norm();
+    let mut end = (2..chain.len()).find(|&k| children[chain[k]].len() >= 2).unwrap_or(chain.len().checked_sub(1)?);
+    if end < 2 {
+        return None;
+    }
+    while end > 2 {
+        let longest = (0..end - 1).map(bone).fold(0.0, f64::max);
+        if bone(end - 1) >= 0.5 * longest {
+            break;
+        }
+        end -= 1;
+    }
+    Some([chain[end - 2], chain[end - 1], chain[end]])
+}
+
+/// Finds a humanoid in `tree`, or `None` when its shape is not one.
+pub fn find(tree: &RestTree, poses: &[Posed]) -> Option<Humanoid> {
+    let n = tree.names.len();
+    let mut children = vec![Vec::new(); n];
+    for (j, p) in tree.parents.iter().enumerate() {
+        if let Some(p) = p {
+            children[*p].push(j);
+        }
+    }
+    // Depth (joints on the longest chain down) and a shape signature, leaves first.
+    let mut depth = vec![1usize; n];
+    let mut sig = vec![String::new(); n];
+    for j in (0..n).rev() {
+        depth[j] = 1 + children[j].iter().map(|&c| depth[c]).max().unwrap_or(0);
+        let mut s: Vec<&str> = children[j].iter().map(|&c| sig[c].as_str()).collect();
+        s.sort_unstable();
+        sig[j] = format!("({})", s.join(""));
+    }
+    let ancestors = |j: usize| {
+        let mut v = Vec::new();
+        let mut k = tree.parents[j];
+        while let Some(p) = k {
+            v.push(p);
+            k = tree.parents[p];
+        }
+        v
+    };
+    // Mirrored pairs: two siblings of the same shape, three joints deep at least, the only
+    // two of that shape among their siblings.
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for kids in &children {
+        let long: Vec<usize> = kids.iter().copied().filter(|&c| depth[c] >= 3).collect();
+        for &a in &long {
+            let same: Vec<usize> = long.iter().copied().filter(|&c| sig[c] == sig[a]).collect();
+            if same.len() == 2 && same[0] == a {
+                pairs.push((same[0], same[1]));
+            }
+        }
+    }
+    // The outermost pairs: not inside another pair's limbs (fingers, toes).
+    let top: Vec<(usize, usize)> = pairs
+        .iter()
+        .copied()
+        .filter(|&(a, _)| {
+            let up = ancestors(a);
+            !pairs.iter().any(|&(x, y)| up.contains(&x) || up.contains(&y))
+        })
+        .collect();
+    if top.len() != 2 {
+        return None;
+    }
+    let parent = |j: usize| tree.parents[j].expect("a pair member has a parent");
+    let (p0, p1) = (parent(top[0].0), parent(top[1].0));
+    let depth_of = |j: usize| ancestors(j).len();
+    // Legs hang from the pelvis, nearer the root than the chest the arms hang from.
+    let (legs, arms) = if depth_of(p0) < depth_of(p1) || ancestors(p1).contains(&p0) {
+        (top[0], top[1])
+    } else if depth_of(p1) < depth_of(p0) || ancestors(p0).contains(&p1) {
+        (top[1], top[0])
+    } else {
+        return None;
+    };
+    let (pelvis, chest) = (parent(legs.0), parent(arms.0));
+    // The head: the chest's deepest other child chain.
+    let neck = children[chest].iter().copied().filter(|&c| c != arms.0 && c != arms.1).max_by_key(|&c| depth[c])?;
+    let neck_chain = main_chain(neck, &children, &depth);
+    let bone = |k: usize, chain: &[usize]| -> f64 {
+        let here = tree.positions[chain[k]];
+        match chain.get(k + 1) {
+            Some(&m) => (tree.positions[m] - here).norm(),
+            None => tree.end_sites[chain[k]].map_or(0.0, |e| (e - here).norm()),
+        }
+    };
+    // The head branches into the face (eyes, jaw) where the rig has one; else it is the
+    // last joint of the chain with a real bone after it (not a zero-length end joint).
+    let longest = (0..neck_chain.len()).map(|k| bone(k, &neck_chain)).fold(0.0, f64::max);
+    let head_k = (0..neck_chain.len())
+        .find(|&k| children[neck_chain[k]].len() >= 2)
+        .unwrap_or_else(|| (0..neck_chain.len()).rev().find(|&k| bone(k, &neck_chain) >= 0.25 * longest).unwrap_or(0));
+    let head = neck_chain[head_k];
+
+    let limb = |first: usize| limb_roles(&main_chain(first, &children, &depth), &children, tree);
+    let (leg_a, leg_b, arm_a, arm_b) = (limb(legs.0)?, limb(legs.1)?, limb(arms.0)?, limb(arms.1)?);
+    // Geometry from the posed frames (a rest pose may have every bone along one axis).
+    let rest = [Posed { joints: tree.positions.to_vec(), end_sites: tree.end_sites.to_vec() }];
+    let poses = if poses.is_empty() { &rest[..] } else { poses };
+    let leg_points = |leg: usize, q: &Posed| -> Vec<Vector3<f64>> {
+        let mut v = Vec::new();
+        let mut stack = vec![leg];
+        while let Some(j) = stack.pop() {
+            v.push(q.joints[j]);
+            v.extend(q.end_sites[j]);
+            stack.extend(&children[j]);
+        }
+        v
+    };
+    let head_top = |q: &Posed| q.end_sites[head].unwrap_or(q.joints[head]);
+    let (mut up_sum, mut down_sum, mut fwd_sum) = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+    for q in poses {
+        let foot_mid = 0.5 * (q.joints[leg_a[2]] + q.joints[leg_b[2]]);
+        let hip_mid = 0.5 * (q.joints[leg_a[0]] + q.joints[leg_b[0]]);
+        up_sum += (head_top(q) - foot_mid).try_normalize(1e-12).unwrap_or_else(Vector3::zeros);
+        down_sum += (foot_mid - hip_mid).try_normalize(1e-12).unwrap_or_else(Vector3::zeros);
+        for foot in [leg_a[2], leg_b[2]] {
+            if let Some(ahead) = children[foot].first().map(|&c| q.joints[c]).or(q.end_sites[foot]) {
+                fwd_sum += ahead - q.joints[foot];
+            }
+        }
+    }
+    let up = up_sum.try_normalize(1e-12)?;
+    let down_legs = down_sum.try_normalize(1e-12)?;
+    // Upright: the legs point down from the hips, the head is above them.
+    if down_legs.dot(&up) > -0.8 {
+        return None;
+    }
+    // Left and right: by name, else by geometry (left = up × forward, forward from the
+    // feet towards the toes).
+    let mut legs_left_a = left_of_names(&tree.names[legs.0], &tree.names[legs.1]);
+    let mut arms_left_a = left_of_names(&tree.names[arms.0], &tree.names[arms.1]);
+    let mut sides_from = "names";
+    if legs_left_a.is_none() || arms_left_a.is_none() {
+        sides_from = "geometry";
+        let fwd = (fwd_sum - up * up.dot(&fwd_sum)).try_normalize(1e-9)?;
+        let left = up.cross(&fwd);
+        let q = &poses[0];
+        legs_left_a = legs_left_a.or(Some((q.joints[leg_a[0]] - q.joints[leg_b[0]]).dot(&left) > 0.0));
+        arms_left_a = arms_left_a.or(Some((q.joints[arm_a[0]] - q.joints[arm_b[0]]).dot(&left) > 0.0));
+    }
+    let (left_leg, right_leg) = if legs_left_a? { (leg_a, leg_b) } else { (leg_b, leg_a) };
+    let (left_arm, right_arm) = if arms_left_a? { (arm_a, arm_b) } else { (arm_b, arm_a) };
+    let mut roles = BTreeMap::new();
+    roles.insert("pelvis", pelvis);
+    roles.insert("chest", chest);
+    roles.insert("head", head);
+    for (side, leg, arm) in [("left", left_leg, left_arm), ("right", right_leg, right_arm)] {
+        let names: [&'static str; 6] = if side == "left" {
+            ["left_thigh", "left_shank", "left_foot", "left_upper_arm", "left_forearm", "left_hand"]
+        } else {
+            ["right_thigh", "right_shank", "right_foot", "right_upper_arm", "right_forearm", "right_hand"]
+        };
+        for (k, &j) in leg.iter().chain(arm.iter()).enumerate() {
+            roles.insert(names[k], j);
+        }
+    }
+    // Height, whatever the pose: the bones from the crown (the head's End Site) down to the
+    // pelvis and from there to the ankle, plus the ankle's height over the lowest point of
+    // the foot (the median over the frames).
+    let path_length = |from: usize, to: usize| -> f64 {
+        let mut len = 0.0;
+        let mut j = from;
+        while j != to {
+            let Some(p) = tree.parents[j] else { break };
+            len += (tree.positions[j] - tree.positions[p]).norm();
+            j = p;
+        }
+        len
+    };
+    let crown = tree.end_sites[head].map_or(0.0, |e| (e - tree.positions[head]).norm());
+    let mut ankles: Vec<f64> = poses
+        .iter()
+        .flat_map(|q| {
+            [leg_a[2], leg_b[2]].map(|f| {
+                let low = leg_points(f, q).into_iter().map(|x| x.dot(&up)).fold(f64::INFINITY, f64::min);
+                q.joints[f].dot(&up) - low
+            })
+        })
+        .collect();
+    ankles.sort_by(f64::total_cmp);
+    let ankle = ankles.get(ankles.len() / 2).copied().unwrap_or(0.0);
+    let leg = 0.5 * (path_length(leg_a[2], pelvis) + path_length(leg_b[2], pelvis));
+    let height = crown + path_length(head, pelvis) + leg + ankle;
+    Some(Humanoid { roles, up, height, sides_from })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_tell_left_from_right_in_many_spellings() {
+        for (a, b) in [
+            ("LeftUpLeg", "RightUpLeg"),
+            ("mixamorig:LeftArm", "mixamorig:RightArm"),
+            ("lThigh", "rThigh"),
+            ("UpperLeg_L", "UpperLeg_R"),
+            ("KneeLeft", "KneeRight"),
+            ("lknee", "rknee"),
+            ("LHipJoint", "RHipJoint"),
+            ("Bip01 L Thigh", "Bip01 R Thigh"),
+            ("ThighL", "ThighR"),
+        ] {
+            assert_eq!(left_of_names(a, b), Some(true), "{a} {b}");
+            assert_eq!(left_of_names(b, a), Some(false), "{b} {a}");
+        }
+        assert_eq!(left_of_names("Leg1", "Leg2"), None);
+    }
+}

@@ -1,0 +1,194 @@
+//! `--topology auto` on BVH files of known skeletons: generated captures solved and written as
+//! BVH, then renamed, rescaled and turned Z-up. The joint types synthesized from the motion
+//! are the true ones, the names are kept (made safe), units and up axis are found, and the
+//! output's joints follow the input's.
+
+mod common;
+
+use common::kinsynth;
+use std::path::Path;
+
+fn report(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn types(rep: &serde_json::Value) -> Vec<(String, String)> {
+    rep["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| (j["name"].as_str().unwrap().to_owned(), j["type"].as_str().unwrap().to_owned()))
+        .collect()
+}
+
+fn notes(rep: &serde_json::Value) -> Vec<String> {
+    rep["notes"].as_array().map_or(Vec::new(), |n| n.iter().map(|x| x.as_str().unwrap().to_owned()).collect())
+}
+
+/// A generated human-pelvis capture (no noise), solved and written as a BVH in centimetres.
+fn generated_bvh(d: &Path) -> String {
+    let r =
+        kinsynth(d, &["generate", "--out", "p.json", "--frames", "240", "--seed", "5", "--topology", "human-pelvis"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = kinsynth(
+        d,
+        &["solve", "p.json", "--topology", "human-pelvis", "--bvh", "g.bvh", "--bvh-units", "cm", "--quiet"],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    std::fs::read_to_string(d.join("g.bvh")).unwrap()
+}
+
+/// The same motion with joints renamed (`left_` → `Char 1:L `), lengths in inches and the
+/// whole turned Z-up by a constant root rotation above it.
+fn disguised(bvh: &str) -> String {
+    let mut out = String::new();
+    let mut motion = false;
+    let mut after_time = false;
+    for line in bvh.lines() {
+        let t: Vec<&str> = line.split_whitespace().collect();
+        if motion && after_time {
+            // World's three rotation values, then the pelvis position in inches.
+            let mut v: Vec<String> = vec!["90".into(), "0".into(), "0".into()];
+            for (k, x) in t.iter().enumerate() {
+                let x: f64 = x.parse().unwrap();
+                v.push(if k < 3 { format!("{:.9}", x / 2.54) } else { x.to_string() });
+            }
+            out.push_str(&v.join(" "));
+            out.push('\n');
+            continue;
+        }
+        match t.first().copied() {
+            Some("ROOT") => {
+                out.push_str("ROOT World\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xrotation Yrotation Zrotation\n");
+                out.push_str(&format!("JOINT {}\n", t[1]));
+            }
+            Some("JOINT") => {
+                let name = t[1].replace("left_", "Char 1:L ").replace("right_", "Char 1:R ");
+                out.push_str(&format!("JOINT {name}\n"));
+            }
+            Some("OFFSET") => {
+                let v: Vec<String> =
+                    t[1..].iter().map(|x| format!("{:.9}", x.parse::<f64>().unwrap() / 2.54)).collect();
+                out.push_str(&format!("OFFSET {}\n", v.join(" ")));
+            }
+            Some("MOTION") => {
+                out.push_str("}\nMOTION\n");
+                motion = true;
+            }
+            Some("Frame") => {
+                out.push_str(line);
+                out.push('\n');
+                after_time = true;
+            }
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn joint_types_names_units_and_up_are_synthesized_from_a_generated_bvh() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bvh = generated_bvh(d);
+    let r = kinsynth(d, &["solve", "g.bvh", "--report", "a.json", "--bvh", "a.bvh", "--glb", "a.glb"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("note: BVH units taken as cm"), "{}", r.stderr);
+    let rep = report(&d.join("a.json"));
+    assert_eq!(rep["root"], "pelvis");
+    // The BVH joint into each segment is named after the human-pelvis joint it was: knees,
+    // ankles, elbows and wrists were hinges, and only those come out revolute.
+    for (name, kind) in types(&rep) {
+        let hinge = ["knee", "ankle", "elbow", "wrist"].iter().any(|h| name.ends_with(h));
+        assert_eq!(kind, if hinge { "revolute" } else { "spherical" }, "{name}");
+    }
+    for j in rep["joints"].as_array().unwrap() {
+        let (off, tol) = (j["off_axis_rms_deg"].as_f64().unwrap(), j["hinge_tolerance_deg"].as_f64().unwrap());
+        assert_eq!(j["type"] == "revolute", off <= tol, "{}: off-axis {off}°, tolerance {tol}°", j["name"]);
+    }
+    assert_eq!(rep["roles"]["left_thigh"], "left_hip");
+    assert_eq!(rep["roles"]["right_forearm"], "right_elbow");
+
+    // Disguised: inches, Z-up, names with a namespace and spaces.
+    std::fs::write(d.join("z.bvh"), disguised(&bvh)).unwrap();
+    let r = kinsynth(d, &["solve", "z.bvh", "--report", "z.json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let z = report(&d.join("z.json"));
+    let n = notes(&z);
+    assert!(n.iter().any(|x| x.starts_with("BVH units taken as in ")), "{n:?}");
+    assert!(n.iter().any(|x| x.contains("stands along +Z: turned to Y-up")), "{n:?}");
+    assert!(n.iter().any(|x| x.contains("World never turns")), "{n:?}");
+    assert!(n.iter().any(|x| x.contains("\"Char 1:L knee\" as Char_1_L_knee")), "{n:?}");
+    assert_eq!(z["roles"]["left_thigh"], "Char_1_L_hip");
+    assert_eq!(z["roles"]["right_hand"], "Char_1_R_wrist");
+    let joint = |rep: &serde_json::Value, name: &str| {
+        rep["joints"].as_array().unwrap().iter().find(|j| j["name"] == name).cloned().unwrap()
+    };
+    assert_eq!(joint(&z, "Char_1_L_knee")["source_name"], "Char 1:L knee");
+    // Same types, and the same joint positions: the turn and the unit undone exactly.
+    for (name, kind) in types(&rep) {
+        let zname = name.replace("left_", "Char_1_L_").replace("right_", "Char_1_R_");
+        let zj = joint(&z, &zname);
+        assert_eq!(zj["type"].as_str().unwrap(), kind, "{zname}");
+        let (a, b) = (&joint(&rep, &name)["positions"], &zj["positions"]);
+        for f in [0usize, 100, 239] {
+            for k in 0..3 {
+                let (x, y) = (a[f][k].as_f64().unwrap(), b[f][k].as_f64().unwrap());
+                assert!((x - y).abs() < 1e-6, "{name} frame {f}: {x} vs {y}");
+            }
+        }
+    }
+    // Told the axes and the unit, kinsynth takes them.
+    let r = kinsynth(d, &["solve", "z.bvh", "--report", "y.json", "--up", "y", "--input-units", "0.0254", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let n = notes(&report(&d.join("y.json")));
+    assert!(n.iter().any(|x| x == "up axis Y as given"), "{n:?}");
+    assert!(n.iter().any(|x| x.starts_with("BVH units given: 0.0254 m each")), "{n:?}");
+    // human-pelvis through the roles, no --map.
+    let r = kinsynth(d, &["solve", "z.bvh", "--topology", "human-pelvis", "--report", "h.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let h = report(&d.join("h.json"));
+    assert_eq!(h["joints"].as_array().unwrap().len(), 14);
+    assert!(notes(&h).iter().any(|x| x.contains("left_thigh=Char 1:L hip")), "{:?}", notes(&h));
+}
+
+#[test]
+fn a_fixed_joint_is_found_and_does_not_animate() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let topo = r#"{"root": "base", "joints": [
+        {"name": "shoulder", "type": "spherical", "parent": "base", "child": "arm"},
+        {"name": "mount", "type": "fixed", "parent": "arm", "child": "bracket"},
+        {"name": "hinge", "type": "revolute", "parent": "bracket", "child": "tool"}]}"#;
+    std::fs::write(d.join("t.json"), topo).unwrap();
+    let r = kinsynth(
+        d,
+        &["generate", "--out", "p.json", "--truth", "truth.json", "--frames", "200", "--topology", "t.json"],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    // The pose file solves with the fixed joint as given.
+    let r =
+        kinsynth(d, &["solve", "p.json", "--topology", "t.json", "--report", "r.json", "--bvh", "g.bvh", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rep = report(&d.join("r.json"));
+    assert_eq!(types(&rep)[1], ("mount".to_owned(), "fixed".to_owned()));
+    let r = kinsynth(d, &["evaluate", "--truth", "truth.json", "--report", "r.json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    // Its BVH, read under auto: the types come back from the motion alone.
+    let r = kinsynth(d, &["solve", "g.bvh", "--report", "a.json", "--glb", "a.glb", "--bvh", "a.bvh", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let a = report(&d.join("a.json"));
+    let kinds: Vec<String> = types(&a).into_iter().map(|(_, k)| k).collect();
+    assert_eq!(kinds, ["spherical", "fixed", "revolute"], "{a:?}");
+    assert!(a.get("roles").is_none(), "not a humanoid");
+    // In the glTF the fixed joint's node has no animation channel; the others do.
+    let (doc, _, _) = gltf::import(d.join("a.glb")).unwrap();
+    let anim = doc.animations().next().unwrap();
+    let animated: Vec<String> =
+        anim.channels().map(|c| c.target().node().name().unwrap_or_default().to_owned()).collect();
+    assert!(!animated.iter().any(|n| n == "mount"), "{animated:?}");
+    assert!(animated.iter().any(|n| n == "hinge"), "{animated:?}");
+}
