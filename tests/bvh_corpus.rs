@@ -20,7 +20,8 @@ fn dir() -> PathBuf {
 struct Entry {
     file: String,
     humanoid: bool,
-    unit_m: f64,
+    /// The documented unit, metres per unit (`None` for synthetic data without one).
+    unit_m: Option<f64>,
     /// The file needs the parser's leniency (a BOM, CR-only lines, lines after the frames).
     lenient: bool,
 }
@@ -35,7 +36,7 @@ fn corpus() -> Vec<Entry> {
         .map(|f| Entry {
             file: f["file"].as_str().expect("a file name").to_owned(),
             humanoid: f["humanoid"].as_bool().unwrap_or(false),
-            unit_m: f["unit_m"].as_f64().expect("a documented unit"),
+            unit_m: f["unit_m"].as_f64(),
             lenient: f["lines_after_frames"].as_u64().unwrap_or(0) > 0
                 || f["bom"].as_bool().unwrap_or(false)
                 || f["line_endings"].as_str() == Some("CR"),
@@ -65,7 +66,8 @@ fn figures(e: &Entry) -> Figures {
     let opts = SolveOptions { frames_at_joints: true, synthesize_types: true, ..Default::default() };
     let sk = solve(&input.capture, &input.topology, &opts).unwrap_or_else(|err| panic!("{}: {err}", e.file));
     let units_m = input.units_m.expect("a BVH's units");
-    let to_true = e.unit_m / units_m;
+    // Errors in metres at the documented unit (at the chosen one where none is documented).
+    let to_true = e.unit_m.unwrap_or(units_m) / units_m;
     let topo = &sk.topology;
     let mut errors: Vec<f64> = Vec::new();
     let seg = |name: &str| input.capture.segment(name).expect("segment measured");
@@ -140,11 +142,11 @@ fn every_corpus_file_solves_upright_in_its_units_keeping_its_joints() {
         assert!(cwd.join("kinsynth-out/skeleton.json").is_file(), "{}", e.file);
         let g = figures(&e);
         eprintln!(
-            "{} | {} | {:.6} m ({:.6} m) | {} | {}/{} | {} | {} | {:.4}",
+            "{} | {} | {:.6} m ({}) | {} | {}/{} | {} | {} | {:.4}",
             e.file,
             r.code,
             g.units_m,
-            e.unit_m,
+            e.unit_m.map_or("none".into(), |u| format!("{u:.6} m")),
             g.up_cos.map_or("-".into(), |c| format!("{:.0}° off +Y", c.clamp(-1.0, 1.0).acos().to_degrees())),
             g.joints_in,
             g.joints_out,
@@ -154,7 +156,8 @@ fn every_corpus_file_solves_upright_in_its_units_keeping_its_joints() {
         );
         if e.humanoid {
             // Within 3 % of the documented unit's height, or a note that a human prior set it.
-            assert!((g.units_m / e.unit_m - 1.0).abs() <= 0.03 || g.prior, "{}: units {} m", e.file, g.units_m);
+            let documented = e.unit_m.expect("a humanoid's documented unit");
+            assert!((g.units_m / documented - 1.0).abs() <= 0.03 || g.prior, "{}: units {} m", e.file, g.units_m);
             let c = g.up_cos.unwrap_or_else(|| panic!("{}: not recognised as a humanoid", e.file));
             assert!(c > 30f64.to_radians().cos(), "{}: stands {:.0}° off +Y", e.file, c.acos().to_degrees());
         }

@@ -181,14 +181,49 @@ pub fn find(tree: &RestTree, poses: &[Posed]) -> Option<Humanoid> {
         }
     }
     // The outermost pairs: not inside another pair's limbs (fingers, toes).
-    let top: Vec<(usize, usize)> = pairs
-        .iter()
-        .copied()
-        .filter(|&(a, _)| {
-            let up = ancestors(a);
-            !pairs.iter().any(|&(x, y)| up.contains(&x) || up.contains(&y))
-        })
-        .collect();
+    let outermost = |pairs: &[(usize, usize)]| -> Vec<(usize, usize)> {
+        pairs
+            .iter()
+            .copied()
+            .filter(|&(a, _)| {
+                let up = ancestors(a);
+                !pairs.iter().any(|&(x, y)| up.contains(&x) || up.contains(&y))
+            })
+            .collect()
+    };
+    let mut size = vec![1usize; n];
+    for j in (0..n).rev() {
+        if let Some(p) = tree.parents[j] {
+            size[p] += size[j];
+        }
+    }
+    // Legs and arms are the two largest pairs (a face rig has small mirrored pairs too).
+    let largest_two = |mut v: Vec<(usize, usize)>| {
+        v.sort_by_key(|&(a, b)| std::cmp::Reverse(size[a] + size[b]));
+        v.truncate(2);
+        v
+    };
+    let mut top = largest_two(outermost(&pairs));
+    if top.len() != 2 || top.iter().any(|&(a, _)| size[a] < 3) {
+        // Rigs are not always exactly mirrored (a finger or face joint more on one side):
+        // then two siblings as deep as each other and of about the same size are a pair.
+        let alike = |a: usize, b: usize| {
+            depth[a] == depth[b] && size[a].min(size[b]) as f64 >= 0.7 * size[a].max(size[b]) as f64
+        };
+        let mut loose = Vec::new();
+        for kids in &children {
+            let long: Vec<usize> = kids.iter().copied().filter(|&c| depth[c] >= 3).collect();
+            for (i, &a) in long.iter().enumerate() {
+                for &b in &long[i + 1..] {
+                    let third = long.iter().any(|&c| c != a && c != b && (alike(a, c) || alike(b, c)));
+                    if alike(a, b) && !third {
+                        loose.push((a, b));
+                    }
+                }
+            }
+        }
+        top = largest_two(outermost(&loose));
+    }
     if top.len() != 2 {
         return None;
     }
