@@ -34,6 +34,8 @@ fn baselines(g: &Generated, topo: &Topology) -> (f64, f64, f64) {
                 a.push(baseline::axis_angle(&dir, &true_axis));
                 l.push(baseline::line_distance(&truth.center_in_parent, &on, &dir));
             }
+            // A fixed joint has no baseline to compare with.
+            JointType::Fixed => {}
         }
     }
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();

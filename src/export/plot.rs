@@ -115,7 +115,7 @@ fn joint_panel(sk: &Skeleton, d: &Diagnostics, j: usize, area: &DrawingArea<SVGB
     let hinge = matches!(joint.kind, JointKind::Revolute { .. });
     let top = residual.iter().map(|p| p.1).fold(0.0f64, f64::max).max(0.1) * 1.1;
     let off_top = off.iter().map(|p| p.1).fold(0.0f64, f64::max).max(0.1) * 1.1;
-    let kind = if hinge { "revolute" } else { "spherical" };
+    let kind = joint.joint_type().name();
     let caption = format!("{} ({kind}, residual RMS {:.2} mm)", joint.name, joint.residual_rms_m * 1e3);
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 13))
