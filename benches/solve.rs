@@ -42,5 +42,47 @@ fn bench_cmu(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_solve, bench_cmu);
+/// Every corpus BVH (tests/data/bvh/corpus.json) read and solved under `auto` (the file's own
+/// skeleton, joint types synthesized) and, for humanoids, under `human-pelvis` (the roles):
+/// issue 10 asks the first to stay within 1.5× of the second. `cargo bench --bench solve --
+/// bvh_corpus` runs these alone.
+fn bench_corpus(c: &mut Criterion) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bvh");
+    let Ok(text) = std::fs::read(dir.join("corpus.json")) else {
+        eprintln!("skipping the corpus bench: no tests/data/bvh/corpus.json");
+        return;
+    };
+    let corpus: serde_json::Value = serde_json::from_slice(&text).expect("corpus.json is JSON");
+    let mut group = c.benchmark_group("bvh_corpus");
+    group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
+    for f in corpus["files"].as_array().expect("a files list") {
+        let name = f["file"].as_str().expect("a file name");
+        let path = dir.join(name);
+        if kinsynth::input::bvh::read(&path).is_err() {
+            eprintln!("skipping {name}: the parser does not read it yet");
+            continue;
+        }
+        let humanoid = f["humanoid"].as_bool().unwrap_or(false);
+        for topology in ["auto", "human-pelvis"] {
+            if topology == "human-pelvis" && !humanoid {
+                continue;
+            }
+            let opts = kinsynth::input::ReadOptions { topology: Some(topology.into()), ..Default::default() };
+            group.bench_function(format!("{name}/{topology}"), |b| {
+                b.iter(|| {
+                    let input = kinsynth::input::read_input(&path, &opts).expect("readable");
+                    let so = SolveOptions {
+                        frames_at_joints: true,
+                        synthesize_types: topology == "auto",
+                        ..Default::default()
+                    };
+                    solve(&input.capture, &input.topology, &so).expect("solvable")
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_solve, bench_cmu, bench_corpus);
 criterion_main!(benches);

@@ -192,3 +192,35 @@ fn a_fixed_joint_is_found_and_does_not_animate() {
     assert!(!animated.iter().any(|n| n == "mount"), "{animated:?}");
     assert!(animated.iter().any(|n| n == "hinge"), "{animated:?}");
 }
+
+#[test]
+fn a_quadruped_keeps_its_skeleton_in_centimetres_and_finds_its_hinges() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Two mirrored pairs of legs, a neck and a tail: a humanoid's shape in the hierarchy, but
+    // the generated layout's legs do not hang below the hips, so it is no humanoid.
+    let topo = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/quadruped_topology.json");
+    let topo = topo.to_str().unwrap();
+    let r = kinsynth(d, &["generate", "--out", "q.json", "--frames", "200", "--seed", "2", "--topology", topo]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = kinsynth(d, &["solve", "q.json", "--topology", topo, "--bvh", "q.bvh", "--bvh-units", "cm", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let r = kinsynth(d, &["solve", "q.bvh", "--report", "a.json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("note: BVH units taken as cm (0.01 m each): the skeleton is not a humanoid"),
+        "{}",
+        r.stderr
+    );
+    let a = report(&d.join("a.json"));
+    assert!(a.get("roles").is_none());
+    for (name, kind) in types(&a) {
+        let hinge = name.ends_with("knee") || name.ends_with("ankle");
+        assert_eq!(kind, if hinge { "revolute" } else { "spherical" }, "{name}");
+    }
+    assert_eq!(types(&a).len(), 15);
+    // human-pelvis cannot be mapped onto it: every missing segment is named at once.
+    let r = kinsynth(d, &["solve", "q.bvh", "--topology", "human-pelvis", "--report", "h.json"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("no BVH joint maps onto segments") && r.stderr.contains("left_thigh"), "{}", r.stderr);
+}
