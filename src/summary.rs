@@ -13,6 +13,8 @@ pub struct Summary {
     pub segments: usize,
     pub joints: usize,
     pub revolute: usize,
+    /// Joints that do not move (`--topology auto` finds them).
+    pub fixed: usize,
     /// Over all segments and frames, in metres.
     pub position_rms_m: f64,
     /// Over all segments and frames, in degrees.
@@ -35,6 +37,7 @@ impl Summary {
             segments: sk.topology.segments.len(),
             joints: sk.joints.len(),
             revolute: sk.joints.iter().filter(|j| j.joint_type() == JointType::Revolute).count(),
+            fixed: sk.joints.iter().filter(|j| j.joint_type() == JointType::Fixed).count(),
             position_rms_m,
             orientation_rms_deg,
             worst_joint,
@@ -49,9 +52,10 @@ impl Summary {
             let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
             out.push(format!("wrote {}", names.join(", ")));
         }
-        let spherical = self.joints - self.revolute;
+        let spherical = self.joints - self.revolute - self.fixed;
+        let fixed = if self.fixed > 0 { format!(", {} fixed", self.fixed) } else { String::new() };
         out.push(format!(
-            "solved {} of {}: {} ({} revolute, {} spherical)",
+            "solved {} of {}: {} ({} revolute, {} spherical{fixed})",
             count(self.frames, "frame"),
             count(self.segments, "segment"),
             count(self.joints, "joint"),
