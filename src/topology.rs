@@ -345,14 +345,13 @@ impl Topology {
             }
         }
         let path = Path::new(&self.source);
-        let Some((size, root)) = best.filter(|(size, _)| *size >= 2) else {
+        let Some((_, root)) = best.filter(|(size, _)| *size >= 2) else {
             return Err(Error::input(
                 path,
                 Location::default(),
                 format!("the input has no two connected segments of topology {}", self.source),
             ));
         };
-        let _ = size;
         let inside = |s: usize| keep[s] && top[s] == root;
         let specs: Vec<JointSpec> = self
             .joints
