@@ -15,6 +15,7 @@ pub mod frames;
 pub mod joint;
 pub mod noise;
 pub mod points;
+pub mod prune;
 pub mod refine;
 pub mod screw;
 
@@ -194,6 +195,13 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     } else {
         topo
     };
+    if opts.synthesize_types {
+        if let Some(keep) = prune::moving_part(topo) {
+            let (reduced, _) = topo.restricted_to(&keep)?;
+            let inner = SolveOptions { synthesize_types: false, ..opts.clone() };
+            return prune::graft(solve(capture, &reduced, &inner)?, topo, &choices, capture);
+        }
+    }
 
     // Joint by joint, outward from the root.
     let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());

@@ -1,0 +1,179 @@
+//! Fixed joints at the leaves (a BVH's still fingers, face joints, end joints) take no part
+//! in the frame fit: nothing beyond them moves, so they pin nothing the rest of the skeleton
+//! does not already pin, and leaving them out keeps a 160-joint rig's solve near the cost of
+//! its moving joints. Solved without them, they are put back as what they are: a constant
+//! pose in their parent.
+
+use super::joint::{self, JointSamples};
+use crate::capture::Capture;
+use crate::error::Result;
+use crate::skeleton::{JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, TypeChoice};
+use crate::topology::{JointType, Topology};
+use nalgebra::{Isometry3, Point3};
+
+/// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
+/// it, is fixed. `None` when every segment stays.
+pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
+    let nj = topo.joints.len();
+    // Leaves first: a joint is prunable when it is fixed and so is everything beyond it.
+    let mut prunable = vec![false; nj];
+    for j in (0..nj).rev() {
+        let tj = &topo.joints[j];
+        prunable[j] = tj.kind == JointType::Fixed && topo.child_joints[tj.child].iter().all(|&k| prunable[k]);
+    }
+    let keep: Vec<String> = topo
+        .segments
+        .iter()
+        .enumerate()
+        .filter(|&(s, _)| topo.parent_joint[s].is_none_or(|j| !prunable[j]))
+        .map(|(_, n)| n.clone())
+        .collect();
+    // A skeleton needs a joint to solve; a wholly still one is solved whole.
+    (keep.len() < topo.segments.len() && keep.len() >= 2).then_some(keep)
+}
+
+/// The skeleton of `full` from `sk`, solved for `full` cut to its moving part: the left-out
+/// fixed joints are fitted to their measured relative poses and carried by their parents.
+pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capture: &Capture) -> Result<Skeleton> {
+    let nf = sk.frame_count;
+    let reduced = sk.topology.clone();
+    let seg_of = |name: &str| full.segments.iter().position(|s| s == name).expect("a segment of the full topology");
+    let meas: Vec<&[Option<Isometry3<f64>>]> =
+        full.segments.iter().map(|n| capture.segment(n).map(|t| t.poses.as_slice()).unwrap_or(&[])).collect();
+    let mut solved: Vec<Option<SolvedJoint>> = sk.joints.into_iter().map(Some).collect();
+    let mut joints = Vec::with_capacity(full.joints.len());
+    for (j, tj) in full.joints.iter().enumerate() {
+        let chain = full.chain_of(j).to_owned();
+        if let Some(k) = reduced.joints.iter().position(|r| r.name == tj.name) {
+            let mut sj = solved[k].take().expect("each joint once");
+            sj.parent = tj.parent;
+            sj.child = tj.child;
+            sj.chain = chain;
+            sj.type_choice = choices[j];
+            joints.push(sj);
+            continue;
+        }
+        let (mut frames, mut relative) = (Vec::new(), Vec::new());
+        for f in 0..nf {
+            if let (Some(p), Some(c)) =
+                (meas[tj.parent].get(f).copied().flatten(), meas[tj.child].get(f).copied().flatten())
+            {
+                frames.push(f);
+                relative.push(p.inverse() * c);
+            }
+        }
+        let fit = joint::fit_fixed(&JointSamples::without_matrices(frames, relative));
+        let JointKind::Fixed { rotation } = fit.kind else { unreachable!("fit_fixed gives a fixed joint") };
+        joints.push(SolvedJoint {
+            name: tj.name.clone(),
+            parent: tj.parent,
+            child: tj.child,
+            chain,
+            kind: fit.kind,
+            center_in_parent: fit.u,
+            center_in_child: fit.v,
+            residual_rms_m: fit.residual_rms_m,
+            relative_rotations: vec![rotation; nf],
+            hinge_angles: Vec::new(),
+            type_choice: choices[j],
+        });
+    }
+    let ends = full
+        .chains
+        .iter()
+        .map(|c| SolvedEnd {
+            segment: c.end_segment,
+            chain: c.name.clone(),
+            point_in_segment: full.end_points[c.end_segment],
+        })
+        .collect();
+    let mut out = Skeleton {
+        topology: full.clone(),
+        joints,
+        ends,
+        segment_fit: vec![SegmentFit::default(); full.segments.len()],
+        diagnostics: Default::default(),
+        ..sk
+    };
+    for (k, f) in sk.segment_fit.into_iter().enumerate() {
+        out.segment_fit[seg_of(&reduced.segments[k])] = f;
+    }
+    // The left-out segments' fit, and their figures for the plot, from the grafted skeleton.
+    let left_out: Vec<usize> =
+        (0..full.segments.len()).filter(|&s| !reduced.segments.contains(&full.segments[s])).collect();
+    let mut sums = vec![(0.0f64, 0.0f64, 0usize); full.segments.len()];
+    let mut errors = vec![vec![None; nf]; full.segments.len()];
+    for f in 0..nf {
+        let Some(poses) = out.segment_poses(f) else { continue };
+        for &s in &left_out {
+            if let Some(m) = meas[s].get(f).copied().flatten() {
+                let dp = (poses[s].translation.vector - m.translation.vector).norm();
+                let dr = poses[s].rotation.angle_to(&m.rotation);
+                sums[s].0 += dp * dp;
+                sums[s].1 += dr * dr;
+                sums[s].2 += 1;
+                errors[s][f] = Some((dp as f32, dr.to_degrees() as f32));
+            }
+        }
+    }
+    for &s in &left_out {
+        let (p, r, n) = sums[s];
+        if n > 0 {
+            out.segment_fit[s] = SegmentFit {
+                position_rms_m: (p / n as f64).sqrt(),
+                orientation_rms_deg: (r / n as f64).sqrt().to_degrees(),
+                samples: n,
+                outliers: 0,
+            };
+        }
+    }
+    if !sk.diagnostics.is_empty() {
+        let d = sk.diagnostics;
+        let mut g = crate::skeleton::Diagnostics::default();
+        for (j, tj) in full.joints.iter().enumerate() {
+            match reduced.joints.iter().position(|r| r.name == tj.name) {
+                Some(k) => {
+                    g.joint_residual_m.push(d.joint_residual_m[k].clone());
+                    g.off_axis_deg.push(d.off_axis_deg.get(k).cloned().unwrap_or_default());
+                }
+                None => {
+                    let sj = &out.joints[j];
+                    g.joint_residual_m.push(
+                        (0..nf)
+                            .map(|f| {
+                                match (
+                                    meas[tj.parent].get(f).copied().flatten(),
+                                    meas[tj.child].get(f).copied().flatten(),
+                                ) {
+                                    (Some(p), Some(c)) => Some(
+                                        ((p * Point3::from(sj.center_in_parent))
+                                            - (c * Point3::from(sj.center_in_child)))
+                                        .norm() as f32,
+                                    ),
+                                    _ => None,
+                                }
+                            })
+                            .collect(),
+                    );
+                    g.off_axis_deg.push(Vec::new());
+                }
+            }
+        }
+        for (s, name) in full.segments.iter().enumerate() {
+            match reduced.segments.iter().position(|r| r == name) {
+                Some(k) => {
+                    g.segment_error.push(d.segment_error[k].clone());
+                    g.outlier.push(d.outlier[k].clone());
+                    g.missing.push(d.missing[k].clone());
+                }
+                None => {
+                    g.segment_error.push(std::mem::take(&mut errors[s]));
+                    g.outlier.push(vec![false; nf]);
+                    g.missing.push((0..nf).map(|f| meas[s].get(f).copied().flatten().is_none()).collect());
+                }
+            }
+        }
+        out.diagnostics = g;
+    }
+    Ok(out)
+}
