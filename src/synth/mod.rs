@@ -195,12 +195,10 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     } else {
         topo
     };
-    if opts.synthesize_types {
-        if let Some(keep) = prune::moving_part(topo) {
-            let (reduced, _) = topo.restricted_to(&keep)?;
-            let inner = SolveOptions { synthesize_types: false, ..opts.clone() };
-            return prune::graft(solve(capture, &reduced, &inner)?, topo, &choices, capture);
-        }
+    if let Some(keep) = opts.synthesize_types.then(|| prune::moving_part(topo)).flatten() {
+        let (reduced, _) = topo.restricted_to(&keep)?;
+        let inner = SolveOptions { synthesize_types: false, ..opts.clone() };
+        return prune::graft(solve(capture, &reduced, &inner)?, topo, &choices, capture);
     }
 
     // Joint by joint, outward from the root.
