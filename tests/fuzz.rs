@@ -368,8 +368,20 @@ fn run_in_process(target: Target, bytes: &[u8], file: &Path, extra: &Path) -> Ou
         }
         Target::Bvh => {
             std::fs::write(file, bytes).unwrap();
-            match input::read_for(file, &pelvis, &BTreeMap::new(), None, None) {
-                Ok((c, _)) => solve_and_write(&c, &pelvis, true),
+            // The file's own skeleton (auto, the default), its joint types synthesized.
+            match input::read_input(file, &input::ReadOptions::default()) {
+                Ok(i) => {
+                    let opts = SolveOptions {
+                        frames_at_joints: true,
+                        synthesize_types: true,
+                        diagnostics: true,
+                        ..Default::default()
+                    };
+                    match solve(&i.capture, &i.topology, &opts) {
+                        Ok(sk) => write_all(&sk),
+                        Err(e) => rejected(e),
+                    }
+                }
                 Err(e) => rejected(e),
             }
         }
@@ -388,7 +400,10 @@ fn run_in_process(target: Target, bytes: &[u8], file: &Path, extra: &Path) -> Ou
         Target::MarkerSetAndMap => {
             std::fs::write(file, bytes).unwrap();
             let a = c3d::MarkerSet::from_arg(&file.display().to_string()).err();
-            let b = input::read_map(file).err();
+            // The map as a file, and as inline JSON.
+            let b = input::read_map(&file.display().to_string()).err();
+            let inline = format!("{{{}", String::from_utf8_lossy(bytes).trim_start().trim_start_matches('{'));
+            let b = b.or_else(|| input::read_map(&inline).err().filter(|e| !good_error(e)));
             match (a, b) {
                 (Some(a), _) if !good_error(&a) => Outcome::BadErrorLine,
                 (_, Some(b)) if !good_error(&b) => Outcome::BadErrorLine,

@@ -419,6 +419,8 @@ fn a_name_holding_a_newline_gave_a_two_line_error() {
     let segs = v["segments"].as_object_mut().unwrap();
     let chest = segs.remove("chest").unwrap();
     segs.insert("ch\nest\u{1b}[31m".into(), chest);
+    // Nothing connected is left for a cut topology (issue 10), so the missing segment is named.
+    segs.retain(|k, _| k == "head" || k.starts_with("ch"));
     let c = Case::new(&[("in.json", &serde_json::to_vec(&v).unwrap())]);
     let line = c.rejects(&["solve", "in.json", "--out-dir", "out"], 1, &["segment chest", "missing"]);
     assert!(line.contains("ch\\nest\\u{1b}[31m"), "{line}");

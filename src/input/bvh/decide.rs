@@ -383,8 +383,25 @@ fn own_topology(path: &Path, bvh: &Bvh, names: &[String], scale: f64) -> Result<
         .iter()
         .enumerate()
         .filter(|(i, _)| !has_children[*i])
-        .filter_map(|(i, j)| j.end_site.map(|e| (names[i].clone(), e * scale)))
-        .collect();
+        .filter_map(|(i, j)| j.end_site.map(|e| (i, names[i].clone(), e * scale)))
+        .map(|(i, n, e)| {
+            // An End Site is a chain's end in the outputs: as far from the origin as a pose may be.
+            if e.iter().all(|v| v.is_finite() && v.abs() <= crate::capture::MAX_COORDINATE_M) {
+                Ok((n, e))
+            } else {
+                Err(Error::input(
+                    path,
+                    Location::default().with_line(bvh.joints[i].line),
+                    format!(
+                        "joint {}: its End Site lies {:.3e} m out along an axis, beyond the {:.0e} m any coordinate may be",
+                        bvh.joints[i].name,
+                        e.amax(),
+                        crate::capture::MAX_COORDINATE_M
+                    ),
+                ))
+            }
+        })
+        .collect::<Result<_>>()?;
     Topology::from_parts("auto", &names[root], joints, ends, path)
 }
 
