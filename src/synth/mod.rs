@@ -29,6 +29,7 @@ use frames::{FrameSolver, FrameState, JointGeometry};
 use joint::JointSamples;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
+use rayon::prelude::*;
 
 /// At most this many frames, evenly spread, take part in each joint's own fit.
 const JOINT_FIT_FRAMES: usize = 600;
@@ -36,6 +37,10 @@ const JOINT_FIT_FRAMES: usize = 600;
 const REFINE_FRAMES: usize = 300;
 /// Rounds of refinement (per-frame fit, then joint points).
 const REFINE_ROUNDS: usize = 4;
+
+/// Frames per chunk of the per-frame fit's first pass. Chunks are solved in parallel, each
+/// warm-started on its own; fixed, so that results do not depend on the number of threads.
+const FRAME_CHUNK: usize = 1024;
 
 /// How tightly a joint into a left-out segment follows its motion interpolated from the
 /// frames on either side (radians, for a single left-out frame).
@@ -609,24 +614,55 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
     let nf = meas[0].len();
     let ns = topo.segments.len();
     let nj = topo.joints.len();
+    // The first pass, in fixed chunks of frames: each chunk warm-starts on its own, so the
+    // result is the same however many threads share the chunks.
+    let solved = std::sync::atomic::AtomicU64::new(0);
+    let chunks: Vec<FirstPass> = (0..nf.div_ceil(FRAME_CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let range = c * FRAME_CHUNK..((c + 1) * FRAME_CHUNK).min(nf);
+            let sub: Vec<&[Option<Isometry3<f64>>]> = meas.iter().map(|m| &m[range.clone()]).collect();
+            let part = FrameInput {
+                meas: &sub,
+                noise,
+                flagged: &flagged[range.start * nj..range.end * nj],
+                jumps: &jumps[range.start * ns..range.end * ns],
+                frame_step,
+                progress: None,
+            };
+            first_pass(topo, geom, &part, progress.map(|tell| (tell, &solved)))
+        })
+        .collect();
     let mut motion = frames::Motion {
-        root: vec![None; nf],
-        rotations: vec![vec![UnitQuaternion::identity(); nf]; nj],
-        angles: vec![vec![0.0; nf]; nj],
+        root: Vec::with_capacity(nf),
+        rotations: vec![Vec::with_capacity(nf); nj],
+        angles: vec![Vec::with_capacity(nf); nj],
         observed: vec![vec![false; nf]; nj],
-        used: vec![vec![false; nf]; ns],
-        outlier: vec![vec![false; nf]; ns],
-        errors: vec![(0.0, 0.0); nf * ns],
+        used: vec![Vec::with_capacity(nf); ns],
+        outlier: vec![Vec::with_capacity(nf); ns],
+        errors: Vec::with_capacity(nf * ns),
         capped_fits: 0,
     };
+    let mut cost = Vec::with_capacity(nf * ns);
+    for part in chunks {
+        motion.root.extend_from_slice(&part.motion.root);
+        for j in 0..nj {
+            motion.rotations[j].extend_from_slice(&part.motion.rotations[j]);
+            motion.angles[j].extend_from_slice(&part.motion.angles[j]);
+        }
+        for s in 0..ns {
+            motion.used[s].extend_from_slice(&part.motion.used[s]);
+            motion.outlier[s].extend_from_slice(&part.motion.outlier[s]);
+        }
+        motion.errors.extend_from_slice(&part.motion.errors);
+        cost.extend_from_slice(&part.cost);
+        motion.capped_fits += part.motion.capped_fits;
+    }
     let mut solver = FrameSolver::new(topo, geom, noise);
     let mut held = first_state(topo, geom, meas);
-    let mut held2 = held.clone();
     let mut st = held.clone();
     let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
-    let mut measured = vec![false; ns];
     let mut used = vec![false; ns];
-    let mut cost = vec![0.0; nf * ns];
     let store = |f: usize, st: &FrameState, used: &[bool], motion: &mut frames::Motion| {
         motion.root[f] = Some(st.root);
         for j in 0..nj {
@@ -637,34 +673,6 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
             motion.used[s][f] = used[s];
         }
     };
-    for f in 0..nf {
-        if let Some(tell) = progress
-            && f % 256 == 0
-        {
-            tell(f as u64);
-        }
-        for s in 0..ns {
-            frame_meas[s] = meas[s][f];
-            measured[s] = frame_meas[s].is_some();
-        }
-        used.copy_from_slice(&measured);
-        let flags = &flagged[f * nj..(f + 1) * nj];
-        let jump = &jumps[f * ns..(f + 1) * ns];
-        if flags.iter().any(|&x| x) {
-            for s in frames::blame(topo, &measured, flags, jump) {
-                used[s] = false;
-                motion.outlier[s][f] = true;
-            }
-        }
-        let before = (f >= 2 && motion.root[f - 1].is_some() && motion.root[f - 2].is_some()).then_some(&held2);
-        if solver.initial_state_with(&frame_meas, &used, &held, before, &mut st) {
-            cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
-            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
-            store(f, &st, &used, &mut motion);
-            std::mem::swap(&mut held, &mut held2);
-            held.clone_from(&st);
-        }
-    }
     // Second look: a used sample far outside its segment's usual residual is a glitch the
     // joint fits did not see; leave it out and solve that frame again.
     let mut typical = vec![0.0; ns];
@@ -729,8 +737,86 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         }
     }
     fill_unobserved(geom, &mut motion);
-    motion.capped_fits = solver.capped_fits;
+    motion.capped_fits += solver.capped_fits;
     motion
+}
+
+/// The first pass of [`solve_frames`] over the frames of `input`: every frame fitted in turn,
+/// each started from the motion of the two frames before it, with the segments that the joint
+/// fits flagged left out. Also gives each used segment's weighted squared residual
+/// (`cost[f * segments + s]`). `progress` is told the frames solved so far by all passes
+/// that share its counter.
+fn first_pass(
+    topo: &Topology,
+    geom: &[JointGeometry],
+    input: &FrameInput,
+    progress: Option<(&(dyn Fn(u64) + Sync), &std::sync::atomic::AtomicU64)>,
+) -> FirstPass {
+    let FrameInput { meas, noise, flagged, jumps, .. } = *input;
+    let nf = meas[0].len();
+    let ns = topo.segments.len();
+    let nj = topo.joints.len();
+    let mut motion = frames::Motion {
+        root: vec![None; nf],
+        rotations: vec![vec![UnitQuaternion::identity(); nf]; nj],
+        angles: vec![vec![0.0; nf]; nj],
+        observed: Vec::new(),
+        used: vec![vec![false; nf]; ns],
+        outlier: vec![vec![false; nf]; ns],
+        errors: vec![(0.0, 0.0); nf * ns],
+        capped_fits: 0,
+    };
+    let mut solver = FrameSolver::new(topo, geom, noise);
+    let mut held = first_state(topo, geom, meas);
+    let mut held2 = held.clone();
+    let mut st = held.clone();
+    let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
+    let mut measured = vec![false; ns];
+    let mut used = vec![false; ns];
+    let mut cost = vec![0.0; nf * ns];
+    for f in 0..nf {
+        if let Some((tell, solved)) = progress
+            && f % 256 == 255
+        {
+            tell(solved.fetch_add(256, std::sync::atomic::Ordering::Relaxed) + 256);
+        }
+        for s in 0..ns {
+            frame_meas[s] = meas[s][f];
+            measured[s] = frame_meas[s].is_some();
+        }
+        used.copy_from_slice(&measured);
+        let flags = &flagged[f * nj..(f + 1) * nj];
+        let jump = &jumps[f * ns..(f + 1) * ns];
+        if flags.iter().any(|&x| x) {
+            for s in frames::blame(topo, &measured, flags, jump) {
+                used[s] = false;
+                motion.outlier[s][f] = true;
+            }
+        }
+        let before = (f >= 2 && motion.root[f - 1].is_some() && motion.root[f - 2].is_some()).then_some(&held2);
+        if solver.initial_state_with(&frame_meas, &used, &held, before, &mut st) {
+            cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
+            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
+            motion.root[f] = Some(st.root);
+            for j in 0..nj {
+                motion.rotations[j][f] = st.rotations[j];
+                motion.angles[j][f] = st.angles[j];
+            }
+            for s in 0..ns {
+                motion.used[s][f] = used[s];
+            }
+            std::mem::swap(&mut held, &mut held2);
+            held.clone_from(&st);
+        }
+    }
+    motion.capped_fits = solver.capped_fits;
+    FirstPass { motion, cost }
+}
+
+/// What [`first_pass`] gives: the motion (without `observed`) and the residual costs.
+struct FirstPass {
+    motion: frames::Motion,
+    cost: Vec<f64>,
 }
 
 /// Re-solves the frames where a segment was left out (a glitch or a gap), pulling the joint

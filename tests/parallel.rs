@@ -1,0 +1,47 @@
+//! One long capture on all cores: the per-frame fit runs in fixed chunks of frames, so the
+//! solved skeleton (and every output written from it) is the same byte for byte whatever the
+//! number of threads.
+
+use kinsynth::export::gltf::{self, GltfOptions};
+use kinsynth::export::rig::Rig;
+use kinsynth::export::{bvh, report};
+use kinsynth::generate::{GenerateOptions, generate};
+use kinsynth::synth::{SolveOptions, solve};
+use kinsynth::topology::Topology;
+
+/// The report, glTF and BVH of `capture` solved on a pool of `threads` threads.
+fn outputs_on(threads: usize, capture: &kinsynth::Capture, topo: &Topology) -> Vec<Vec<u8>> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+    let sk = pool.install(|| solve(capture, topo, &SolveOptions::default())).expect("solvable");
+    let rig = Rig::new(&sk);
+    let (mut rep, mut glb, mut bv) = (Vec::new(), Vec::new(), Vec::new());
+    report::write(&report::build(&sk), &mut rep).unwrap();
+    gltf::write_glb(&sk, &rig, GltfOptions { mesh: true }, &mut glb).unwrap();
+    bvh::write(&sk, &rig, bvh::BvhUnits::Metres, &mut bv).unwrap();
+    vec![rep, glb, bv]
+}
+
+#[test]
+fn outputs_do_not_depend_on_the_number_of_threads() {
+    // Several chunks of frames, with glitches and gaps that cross chunk boundaries.
+    let topo = Topology::human_pelvis();
+    let g = generate(
+        &topo,
+        &GenerateOptions {
+            frames: 4500,
+            noise_mm: 1.0,
+            noise_deg: 0.5,
+            outliers: 0.01,
+            gaps: 12,
+            seed: 5,
+            ..Default::default()
+        },
+    );
+    let one = outputs_on(1, &g.capture, &topo);
+    for threads in [2, 8] {
+        let many = outputs_on(threads, &g.capture, &topo);
+        for (k, name) in ["report", "glb", "bvh"].iter().enumerate() {
+            assert!(one[k] == many[k], "{name} differs between 1 and {threads} threads");
+        }
+    }
+}
