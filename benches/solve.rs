@@ -1,6 +1,7 @@
 //! Solving the human skeleton over seeded synthetic captures of 1k, 10k and 100k frames
-//! (noise 1 mm / 0.5°). Run with `cargo bench --bench solve`; the issue's target is 10k
-//! frames in ≤ 100 ms on one core, growing linearly.
+//! (noise 1 mm / 0.5°) on one thread. Run with `cargo bench --bench solve`; the issue's target
+//! is 10k frames in ≤ 100 ms on one core, growing linearly. `solve_threads` solves 100k frames
+//! on 1 and 2 threads (issue 13: 2 threads in ≤ 0.6× the time of 1, with the same result).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use kinsynth::generate::{GenerateOptions, generate};
@@ -10,6 +11,7 @@ use std::time::Duration;
 
 fn bench_solve(c: &mut Criterion) {
     let topo = Topology::human();
+    let one = pool(1);
     let mut group = c.benchmark_group("solve_human");
     group.sample_size(10).measurement_time(Duration::from_secs(8)).warm_up_time(Duration::from_secs(1));
     for frames in [1_000usize, 10_000, 100_000] {
@@ -17,7 +19,43 @@ fn bench_solve(c: &mut Criterion) {
             generate(&topo, &GenerateOptions { frames, noise_mm: 1.0, noise_deg: 0.5, seed: 11, ..Default::default() });
         group.throughput(Throughput::Elements(frames as u64));
         group.bench_with_input(BenchmarkId::from_parameter(frames), &g.capture, |b, capture| {
-            b.iter(|| solve(capture, &topo, &SolveOptions::default()).expect("solvable"))
+            b.iter(|| one.install(|| solve(capture, &topo, &SolveOptions::default()).expect("solvable")))
+        });
+    }
+    group.finish();
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool")
+}
+
+/// 100k frames (with outliers and gaps) on 1 and 2 threads; checks first that both give the
+/// same report, byte for byte.
+fn bench_threads(c: &mut Criterion) {
+    let topo = Topology::human();
+    let opts = GenerateOptions {
+        frames: 100_000,
+        noise_mm: 1.0,
+        noise_deg: 0.5,
+        outliers: 0.01,
+        gaps: 20,
+        seed: 7,
+        ..Default::default()
+    };
+    let g = generate(&topo, &opts);
+    let report = |threads: usize| {
+        let sk = pool(threads).install(|| solve(&g.capture, &topo, &SolveOptions::default())).expect("solvable");
+        let mut bytes = Vec::new();
+        kinsynth::export::report::write(&kinsynth::export::report::build(&sk), &mut bytes).expect("writes");
+        bytes
+    };
+    assert!(report(1) == report(2), "1 and 2 threads give different reports");
+    let mut group = c.benchmark_group("solve_threads_100k");
+    group.sample_size(10).measurement_time(Duration::from_secs(15)).warm_up_time(Duration::from_secs(1));
+    for threads in [1usize, 2] {
+        let p = pool(threads);
+        group.bench_with_input(BenchmarkId::from_parameter(threads), &g.capture, |b, capture| {
+            b.iter(|| p.install(|| solve(capture, &topo, &SolveOptions::default()).expect("solvable")))
         });
     }
     group.finish();
@@ -84,5 +122,5 @@ fn bench_corpus(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_solve, bench_cmu, bench_corpus);
+criterion_group!(benches, bench_solve, bench_threads, bench_cmu, bench_corpus);
 criterion_main!(benches);

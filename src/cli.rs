@@ -24,6 +24,9 @@ pub enum Command {
     Evaluate(EvaluateArgs),
     /// Turn a BVH or C3D capture into a pose file.
     Convert(ConvertArgs),
+    /// Merge the job records of batch clips (OUT/NAME/job.json) into OUT/summary.json and
+    /// OUT/summary.csv: what a cluster engine runs after the per-clip jobs.
+    Summarize(SummarizeArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -87,8 +90,12 @@ pub struct CaptureArgs {
 #[derive(Debug, Args)]
 pub struct SolveArgs {
     /// The capture: a pose file (.json), a BVH (.bvh), a C3D capture (.c3d) or point
-    /// trajectories (.trc, .csv).
+    /// trajectories (.trc, .csv); a folder means every capture in it and below it (a batch).
     pub input: PathBuf,
+    /// More captures or folders: a batch, each input solved into OUT/NAME/ with a summary in
+    /// OUT/summary.json and OUT/summary.csv.
+    #[arg(value_name = "INPUT")]
+    pub more: Vec<PathBuf>,
     #[command(flatten)]
     pub capture: CaptureArgs,
     /// The joint tree: auto (a BVH's own hierarchy), human, human-pelvis or a topology file
@@ -127,6 +134,40 @@ pub struct SolveArgs {
     /// fixed, or one hinge axis as explaining its motion [default: from the estimated noise].
     #[arg(long)]
     pub hinge_tolerance_deg: Option<f64>,
+    /// Threads to use: inputs solved at once in a batch, frame chunks of one capture
+    /// [default: one per core].
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    pub jobs: Option<u16>,
+    /// Batch: solve every input again, even those whose outputs are up to date.
+    #[arg(long)]
+    pub force: bool,
+    /// Write the batch layout (OUT/NAME/ and a summary) even for a single capture.
+    #[arg(long)]
+    pub batch: bool,
+    /// Batch of one capture: the name of its folder in OUT [default: the file's stem].
+    #[arg(long, requires = "batch")]
+    pub name: Option<String>,
+    /// Batch: print each input's folder name and path (tab-separated, in the summary's
+    /// order) and stop, solving nothing: how a cluster engine learns the batch's jobs.
+    #[arg(long)]
+    pub plan: bool,
+    /// Batch: leave OUT/summary.json and OUT/summary.csv to `kinsynth summarize` (for a
+    /// cluster engine that runs one clip per job); a failing clip then only has its error
+    /// recorded in OUT/NAME/job.json, and the exit status is 0 once it is.
+    #[arg(long, requires = "batch")]
+    pub no_summary: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct SummarizeArgs {
+    /// The job records (OUT/NAME/job.json, or the clip folders OUT/NAME), in the order the
+    /// summary lists them.
+    #[arg(required = true)]
+    pub records: Vec<PathBuf>,
+    /// The batch's output folder: the records' paths are relative to it and the summary
+    /// goes into it.
+    #[arg(long)]
+    pub out_dir: PathBuf,
 }
 
 #[derive(Debug, Args)]

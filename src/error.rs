@@ -152,6 +152,10 @@ pub enum Error {
     #[error("{}cannot solve: {}", prefix(path, at), clean(message))]
     Unsolvable { path: PathBuf, at: Box<Location>, message: String },
 
+    /// Some inputs of a batch failed; the summary names them and says why.
+    #[error("{failed} of {total} failed; see {}", summary.display())]
+    Batch { failed: usize, total: usize, summary: PathBuf },
+
     /// A command-line value is out of range (exit status 2 like clap's own usage errors).
     #[error("{}", clean(.0))]
     Usage(String),

@@ -17,6 +17,7 @@
 // Index loops over parallel per-segment and per-frame arrays read clearer than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod batch;
 pub mod capture;
 pub mod cli;
 pub mod error;

@@ -62,6 +62,14 @@ impl Progress {
         Some(move |pos: u64| bar.set_position(pos))
     }
 
+    /// Prints a line on stderr, above the display while it is drawn.
+    pub fn println(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        }
+    }
+
     /// Removes the display, leaving the terminal as it was.
     pub fn finish(&mut self) {
         if let Some(bar) = self.bar.take() {

@@ -15,7 +15,7 @@ use crate::progress::Progress;
 use crate::summary::Summary;
 use crate::synth::{ProgressHook, SolveOptions, solve};
 use crate::topology::Topology;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Runs one command; `Ok` carries what to print on stdout.
 pub fn run(cli: Cli) -> Result<String> {
@@ -25,6 +25,7 @@ pub fn run(cli: Cli) -> Result<String> {
         Command::Generate(a) => run_generate(a, quiet),
         Command::Evaluate(a) => run_evaluate(a),
         Command::Convert(a) => run_convert(a, quiet),
+        Command::Summarize(a) => crate::batch::summarize(&a.records, &a.out_dir),
     }
 }
 
@@ -39,14 +40,14 @@ fn print_notes(quiet: bool, notes: &[String]) {
 }
 
 /// The files `solve` writes, from its options: with none at all, `kinsynth-out/`.
-struct SolveOutputs {
-    report: Option<PathBuf>,
-    glb: Option<PathBuf>,
-    gltf: Option<PathBuf>,
-    bvh: Option<PathBuf>,
-    plot: Option<PathBuf>,
+pub(crate) struct SolveOutputs {
+    pub report: Option<PathBuf>,
+    pub glb: Option<PathBuf>,
+    pub gltf: Option<PathBuf>,
+    pub bvh: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
     /// The folder to create, with whether it is the default one.
-    dir: Option<(PathBuf, bool)>,
+    pub dir: Option<(PathBuf, bool)>,
 }
 
 impl SolveOutputs {
@@ -62,40 +63,84 @@ impl SolveOutputs {
                 dir: None,
             };
         }
-        let (dir, default) = match &a.out_dir {
-            Some(d) => (d.clone(), false),
-            None => (PathBuf::from("kinsynth-out"), true),
-        };
+        match &a.out_dir {
+            Some(d) => SolveOutputs::in_folder(d),
+            None => SolveOutputs {
+                dir: Some((PathBuf::from("kinsynth-out"), true)),
+                ..Self::in_folder(Path::new("kinsynth-out"))
+            },
+        }
+    }
+
+    /// `DIR/skeleton.json`, `DIR/animation.glb`, `DIR/animation.bvh` and `DIR/fit.svg`.
+    pub fn in_folder(dir: &Path) -> SolveOutputs {
         SolveOutputs {
             report: Some(dir.join("skeleton.json")),
             glb: Some(dir.join("animation.glb")),
             gltf: None,
             bvh: Some(dir.join("animation.bvh")),
             plot: Some(dir.join("fit.svg")),
-            dir: Some((dir, default)),
+            dir: Some((dir.to_owned(), false)),
         }
+    }
+
+    /// Every file these outputs name (a glTF's .bin aside).
+    pub fn paths(&self) -> impl Iterator<Item = &PathBuf> {
+        [&self.report, &self.glb, &self.gltf, &self.bvh, &self.plot].into_iter().flatten()
     }
 }
 
 fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
+    if crate::batch::is_batch(&a) {
+        return with_threads(a.jobs, || crate::batch::run(&a, quiet));
+    }
     let out = SolveOutputs::of(&a);
     check_solve_outputs(&a, &out)?;
-    let kind = InputKind::of(&a.input)?;
+    let (skeleton, written) = with_threads(a.jobs, || solve_file(&a, &a.input, &out, quiet))?;
+    if !quiet {
+        for line in Summary::of(&skeleton).lines(&skeleton, &written) {
+            eprintln!("{line}");
+        }
+    }
+    Ok(String::new())
+}
+
+/// Runs `work` on a pool of `jobs` threads, or on rayon's default pool (one thread a core).
+fn with_threads<T: Send>(jobs: Option<u16>, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+    match jobs {
+        None => work(),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n as usize)
+            .build()
+            .map_err(|e| Error::Usage(format!("--jobs {n}: cannot start the threads: {e}")))?
+            .install(work),
+    }
+}
+
+/// Reads and solves `input` with the options of `a` and writes `out` (all or none of them);
+/// gives the skeleton and the files written. Notes and progress go to stderr unless `quiet`.
+pub(crate) fn solve_file(
+    a: &SolveArgs,
+    input: &Path,
+    out: &SolveOutputs,
+    quiet: bool,
+) -> Result<(crate::Skeleton, Vec<PathBuf>)> {
+    let kind = InputKind::of(input)?;
     if a.hinge_tolerance_deg.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
         return Err(Error::Usage("--hinge-tolerance-deg must be zero or more".into()));
     }
     let progress = Progress::new(!quiet);
-    progress.stage(&format!("reading {}", a.input.display()), None);
+    progress.stage(&format!("reading {}", input.display()), None);
     let points = matches!(kind, InputKind::Points(_)) || (kind == InputKind::C3d && a.capture.markers.is_none());
     let (capture, topology, notes, roles, source_names, mut opts) = if points {
         let topology = Topology::from_arg(a.topology.as_deref().unwrap_or(kind.default_topology()))?;
-        let (pts, roles) = crate::input::read_points(&a.input, a.capture.points.as_deref(), a.capture.fps)?;
+        let (pts, roles) = crate::input::read_points(input, a.capture.points.as_deref(), a.capture.fps)?;
         let pc = crate::synth::points::to_capture(&pts, &roles, &topology)?;
         let opts = pc.solve_options();
         let notes: Vec<String> = pts.notes.into_iter().chain(pc.notes).collect();
         (pc.capture, pc.topology, notes, Default::default(), Default::default(), opts)
     } else {
-        let input = crate::input::read_input(&a.input, &read_options(&a.capture, a.topology.clone())?)?;
+        let input = crate::input::read_input(input, &read_options(&a.capture, a.topology.clone())?)?;
         let opts = SolveOptions {
             frames_at_joints: kind == InputKind::Bvh,
             synthesize_types: input.topology.source == "auto",
@@ -123,52 +168,65 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
         std::fs::create_dir_all(dir).map_err(|source| Error::Write { path: dir.clone(), source })?;
     }
     progress.stage("writing", None);
-    let mut staged = Staged::new();
-    let mut written = Vec::new();
-    if let Some(p) = &out.report {
-        let r = report::build(&skeleton);
-        staged.write(p, |w| report::write(&r, w))?;
-        written.push(p.clone());
-    }
+    // The outputs are independent: each is written on a core of its own where there are cores.
+    let sk = &skeleton;
     let opts = GltfOptions { mesh: !a.no_mesh };
-    if out.glb.is_some() || out.gltf.is_some() || out.bvh.is_some() {
-        let rig = Rig::new(&skeleton);
-        if let Some(p) = &out.glb {
-            staged.write(p, |w| gltf::write_glb(&skeleton, &rig, opts, w))?;
-            written.push(p.clone());
+    let rig = (out.glb.is_some() || out.gltf.is_some() || out.bvh.is_some()).then(|| Rig::new(sk));
+    let rig = rig.as_ref();
+    let report_file = |staged: &mut Staged, p: &Path| {
+        let r = report::build(sk);
+        staged.write(p, |w| report::write(&r, w))
+    };
+    let glb_file = |staged: &mut Staged, p: &Path| match rig {
+        Some(rig) => staged.write(p, |w| gltf::write_glb(sk, rig, opts, w)),
+        None => Ok(()),
+    };
+    let gltf_file = |staged: &mut Staged, p: &Path| {
+        let Some(rig) = rig else { return Ok(()) };
+        let bin_path = p.with_extension("bin");
+        let bin_name = bin_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let (json, bin) = gltf::gltf_and_bin(sk, rig, opts, &uri_escape(&bin_name))
+            .map_err(|source| Error::Write { path: p.to_owned(), source })?;
+        staged.write(p, |w| w.write_all(&json))?;
+        staged.write(&bin_path, |w| w.write_all(&bin))
+    };
+    let bvh_file = |staged: &mut Staged, p: &Path| {
+        let units = match a.bvh_units {
+            BvhUnits::M => bvh::BvhUnits::Metres,
+            BvhUnits::Cm => bvh::BvhUnits::Centimetres,
+        };
+        match rig {
+            Some(rig) => staged.write(p, |w| bvh::write(sk, rig, units, w)),
+            None => Ok(()),
         }
-        if let Some(p) = &out.gltf {
-            let bin_path = p.with_extension("bin");
-            let bin_name = bin_path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            let (json, bin) = gltf::gltf_and_bin(&skeleton, &rig, opts, &uri_escape(&bin_name))
-                .map_err(|source| Error::Write { path: p.clone(), source })?;
-            staged.write(p, |w| w.write_all(&json))?;
-            staged.write(&bin_path, |w| w.write_all(&bin))?;
-            written.push(p.clone());
-            written.push(bin_path);
+    };
+    let plot_file = |staged: &mut Staged, p: &Path| {
+        let title = input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        staged.write(p, |w| plot::write_svg(sk, &title, w))
+    };
+    let one = |path: &Option<PathBuf>, write: &(dyn Fn(&mut Staged, &Path) -> Result<()> + Sync)| {
+        let mut staged = Staged::new();
+        if let Some(p) = path {
+            write(&mut staged, p)?;
         }
-        if let Some(p) = &out.bvh {
-            let units = match a.bvh_units {
-                BvhUnits::M => bvh::BvhUnits::Metres,
-                BvhUnits::Cm => bvh::BvhUnits::Centimetres,
-            };
-            staged.write(p, |w| bvh::write(&skeleton, &rig, units, w))?;
-            written.push(p.clone());
-        }
+        Ok::<_, Error>(staged)
+    };
+    let ((report_s, glb_s), ((gltf_s, bvh_s), plot_s)) = rayon::join(
+        || rayon::join(|| one(&out.report, &report_file), || one(&out.glb, &glb_file)),
+        || {
+            rayon::join(
+                || rayon::join(|| one(&out.gltf, &gltf_file), || one(&out.bvh, &bvh_file)),
+                || one(&out.plot, &plot_file),
+            )
+        },
+    );
+    let mut staged = Staged::new();
+    for part in [report_s, glb_s, gltf_s, bvh_s, plot_s] {
+        staged.append(part?);
     }
-    if let Some(p) = &out.plot {
-        let title = a.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        staged.write(p, |w| plot::write_svg(&skeleton, &title, w))?;
-        written.push(p.clone());
-    }
+    let written = staged.paths();
     staged.commit()?;
-    drop(progress);
-    if !quiet {
-        for line in Summary::of(&skeleton).lines(&skeleton, &written) {
-            eprintln!("{line}");
-        }
-    }
-    Ok(String::new())
+    Ok((skeleton, written))
 }
 
 /// SPEC: outputs that would destroy an input or each other are usage errors, before reading.

@@ -53,6 +53,21 @@ impl Staged {
         Ok(())
     }
 
+    /// Takes over `other`'s files, to be committed with these.
+    pub fn append(&mut self, mut other: Staged) {
+        self.files.append(&mut other.files);
+        if let Some(bytes) = other.stdout.take() {
+            self.stdout = Some(bytes);
+        }
+    }
+
+    /// The final names of the staged files, in the order they were written (`-` last for
+    /// standard output).
+    pub fn paths(&self) -> Vec<PathBuf> {
+        let files = self.files.iter().map(|(_, p)| p.clone());
+        files.chain(self.stdout.as_ref().map(|_| PathBuf::from(outputs::STDOUT))).collect()
+    }
+
     /// Moves every staged file to its final name.
     pub fn commit(mut self) -> Result<()> {
         let files = std::mem::take(&mut self.files);
