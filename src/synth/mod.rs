@@ -175,7 +175,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
     }
     let noise: Vec<Noise> = match &opts.noise {
         Some(n) if n.len() == meas.len() => n.clone(),
-        _ => meas.iter().map(|m| noise::estimate(m)).collect(),
+        _ => meas.par_iter().map(|m| noise::estimate(m)).collect(),
     };
     let mut warnings = Vec::new();
     let mut choices: Vec<Option<TypeChoice>> = vec![None; topo.joints.len()];
@@ -206,16 +206,25 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
         return prune::graft(solve(capture, &reduced, &inner)?, topo, &choices, capture);
     }
 
-    // Joint by joint, outward from the root.
-    let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
-    for (j, tj) in topo.joints.iter().enumerate() {
-        let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
-        for f in 0..nf {
-            if let (Some(p), Some(c)) = (&meas[tj.parent][f], &meas[tj.child][f]) {
-                frames.push(f);
-                relative.push(p.inverse() * c);
+    // Each joint's relative displacements over all frames (independent: on all cores).
+    let displacements: Vec<(Vec<usize>, Vec<Isometry3<f64>>)> = topo
+        .joints
+        .par_iter()
+        .map(|tj| {
+            let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
+            for f in 0..nf {
+                if let (Some(p), Some(c)) = (&meas[tj.parent][f], &meas[tj.child][f]) {
+                    frames.push(f);
+                    relative.push(p.inverse() * c);
+                }
             }
-        }
+            (frames, relative)
+        })
+        .collect();
+    // Joint by joint, outward from the root; every frame is classified against each fit after.
+    let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
+    let mut every_frame: Vec<Option<JointSamples>> = Vec::with_capacity(topo.joints.len());
+    for ((j, tj), (frames, relative)) in topo.joints.iter().enumerate().zip(displacements) {
         // The joint's own fit is the start of the whole-skeleton refinement; a few hundred
         // frames spread over the capture fix it as well as all of them, at a fraction of the
         // cost. Every frame is then classified against it.
@@ -231,6 +240,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             let fit = joint::at_child_origin(&tj.name, &topo.segments[tj.child], samples, tj.kind);
             warnings.extend(fit.warnings.iter().cloned());
             fits.push(fit);
+            every_frame.push(None);
             continue;
         }
         if samples.frames.len() < need {
@@ -247,7 +257,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             ));
         }
         let child_name = &topo.segments[tj.child];
-        let mut fit = match tj.kind {
+        let fit = match tj.kind {
             JointType::Spherical => {
                 joint::fit_spherical(&tj.name, child_name, samples, noise[tj.parent], noise[tj.child])
             }
@@ -265,10 +275,15 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             }
             JointType::Fixed => joint::fit_fixed(samples),
         };
-        fit.outlier_frames = fit.outliers_in(&all);
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
+        every_frame.push(Some(all));
     }
+    fits.par_iter_mut().zip(every_frame.par_iter()).for_each(|(fit, all)| {
+        if let Some(all) = all {
+            fit.outlier_frames = fit.outliers_in(all);
+        }
+    });
     let geom: Vec<JointGeometry> =
         fits.iter().map(|f| JointGeometry { kind: f.kind.clone(), u: f.u, v: f.v }).collect();
 
@@ -599,9 +614,10 @@ fn jump_flags(meas: &[&[Option<Isometry3<f64>>]], flagged: &[bool], nj: usize) -
     let ns = meas.len();
     let nf = meas[0].len();
     let wanted: Vec<bool> = (0..nf).map(|f| flagged[f * nj..(f + 1) * nj].iter().any(|&x| x)).collect();
+    let per_segment: Vec<Vec<bool>> = meas.par_iter().map(|m| noise::jumps(m, &wanted)).collect();
     let mut out = vec![false; nf * ns];
-    for (s, m) in meas.iter().enumerate() {
-        for (f, j) in noise::jumps(m, &wanted).into_iter().enumerate() {
+    for (s, jumps) in per_segment.into_iter().enumerate() {
+        for (f, j) in jumps.into_iter().enumerate() {
             out[f * ns + s] = j;
         }
     }
@@ -725,7 +741,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
             store(f, &st, &used, &mut motion);
         }
     }
-    bridge_left_out(&mut solver, geom, meas, &mut motion, nf, frame_step);
+    bridge_left_out(topo, geom, noise, meas, &mut motion, nf, frame_step);
     for f in 0..nf {
         if motion.root[f].is_some() {
             for s in 0..ns {
@@ -822,9 +838,12 @@ struct FirstPass {
 /// Re-solves the frames where a segment was left out (a glitch or a gap), pulling the joint
 /// into that segment towards its motion interpolated from the nearest frames that saw the
 /// segment: with the segment gone, the rest of the chain may pin that joint only loosely.
+/// Every frame is re-solved from the motion as it was before (in fixed chunks of frames, in
+/// parallel), so the result does not depend on the order or the number of threads.
 fn bridge_left_out(
-    solver: &mut FrameSolver,
+    topo: &Topology,
     geom: &[JointGeometry],
+    noise: &[Noise],
     meas: &[&[Option<Isometry3<f64>>]],
     motion: &mut frames::Motion,
     nf: usize,
@@ -832,74 +851,56 @@ fn bridge_left_out(
 ) {
     let ns = meas.len();
     let nj = geom.len();
-    let topo = solver.topology();
     let children: Vec<usize> = topo.joints.iter().map(|j| j.child).collect();
     // For each joint, the frames where its child segment took part.
     let seen: Vec<Vec<usize>> = children
         .iter()
         .map(|&c| (0..nf).filter(|&f| motion.used[c][f] && motion.root[f].is_some()).collect())
         .collect();
-    let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
-    let mut used = vec![false; ns];
-    let mut target = FrameState {
-        root: Isometry3::identity(),
-        rotations: vec![UnitQuaternion::identity(); nj],
-        angles: vec![0.0; nj],
-    };
-    let mut st = target.clone();
-    for f in 0..nf {
-        let Some(root) = motion.root[f] else { continue };
-        if children.iter().all(|&c| motion.used[c][f]) {
-            continue;
-        }
-        target.root = root;
-        let mut any = false;
-        let mut span = 0usize;
-        for j in 0..nj {
-            target.rotations[j] = motion.rotations[j][f];
-            target.angles[j] = motion.angles[j][f];
-            if motion.used[children[j]][f] {
-                continue;
-            }
-            let k = seen[j].partition_point(|&x| x < f);
-            let (a, b) = match (k.checked_sub(1).map(|i| seen[j][i]), seen[j].get(k).copied()) {
-                (Some(a), Some(b)) => (a, b),
-                (Some(a), None) => (a, a),
-                (None, Some(b)) => (b, b),
-                (None, None) => continue,
+    let todo: Vec<usize> =
+        (0..nf).filter(|&f| motion.root[f].is_some() && !children.iter().all(|&c| motion.used[c][f])).collect();
+    let before = &*motion;
+    let solved: Vec<(Vec<(usize, FrameState, Vec<(f64, f64)>)>, usize)> = todo
+        .par_chunks(FRAME_CHUNK / 4)
+        .map(|chunk| {
+            let mut solver = FrameSolver::new(topo, geom, noise);
+            let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
+            let mut used = vec![false; ns];
+            let mut target = FrameState {
+                root: Isometry3::identity(),
+                rotations: vec![UnitQuaternion::identity(); nj],
+                angles: vec![0.0; nj],
             };
-            any = true;
-            span = span.max((b - a) * frame_step);
-            let t = if b > a { (f - a) as f64 / (b - a) as f64 } else { 0.0 };
-            match &geom[j].kind {
-                JointKind::Spherical => {
-                    let (qa, qb) = (motion.rotations[j][a], motion.rotations[j][b]);
-                    target.rotations[j] = qa.try_slerp(&qb, t, 1e-9).unwrap_or(qa);
+            let mut out = Vec::new();
+            for &f in chunk {
+                let Some(root) = before.root[f] else { continue };
+                let Some(span) = bridge_target(geom, &children, &seen, before, f, frame_step, root, &mut target) else {
+                    continue;
+                };
+                for s in 0..ns {
+                    frame_meas[s] = meas[s][f];
+                    used[s] = before.used[s][f];
                 }
-                JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
-                    let th = motion.angles[j][a] * (1.0 - t) + motion.angles[j][b] * t;
-                    target.angles[j] = th;
-                    target.rotations[j] =
-                        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
-                            * zero_rotation;
+                let mut st = target.clone();
+                if solver.initial_state(&frame_meas, &used, &target, &mut st) {
+                    // Interpolation is good for a glitch between two frames; over a longer gap
+                    // its error grows with the square of the span, and so does the pull's spread.
+                    solver.set_prior_sigma(BRIDGE_SIGMA_RAD * (0.5 * span.max(2) as f64).powi(2));
+                    solver.fit(&mut st, &frame_meas, &used);
+                    solver.set_prior_sigma(frames::PRIOR_SIGMA_RAD);
+                    let mut errors = vec![(0.0, 0.0); ns];
+                    solver.errors(&mut errors);
+                    out.push((f, st, errors));
                 }
                 JointKind::Fixed { .. } => {}
             }
-        }
-        if !any {
-            continue;
-        }
-        for s in 0..ns {
-            frame_meas[s] = meas[s][f];
-            used[s] = motion.used[s][f];
-        }
-        if solver.initial_state(&frame_meas, &used, &target, &mut st) {
-            // Interpolation is good for a glitch between two frames; over a longer gap its
-            // error grows with the square of the span, and so does the pull's spread.
-            solver.set_prior_sigma(BRIDGE_SIGMA_RAD * (0.5 * span.max(2) as f64).powi(2));
-            solver.fit(&mut st, &frame_meas, &used);
-            solver.set_prior_sigma(frames::PRIOR_SIGMA_RAD);
-            solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
+            (out, solver.capped_fits)
+        })
+        .collect();
+    for (part, capped) in solved {
+        motion.capped_fits += capped;
+        for (f, st, errors) in part {
+            motion.errors[f * ns..(f + 1) * ns].copy_from_slice(&errors);
             motion.root[f] = Some(st.root);
             for j in 0..nj {
                 motion.rotations[j][f] = st.rotations[j];
@@ -907,6 +908,56 @@ fn bridge_left_out(
             }
         }
     }
+}
+
+/// The state frame `f` is pulled towards: its own motion, with each joint into a left-out
+/// segment interpolated from the nearest frames that saw that segment. Gives the longest span
+/// interpolated over (capture frames), or `None` when no joint could be interpolated.
+#[allow(clippy::too_many_arguments)]
+fn bridge_target(
+    geom: &[JointGeometry],
+    children: &[usize],
+    seen: &[Vec<usize>],
+    motion: &frames::Motion,
+    f: usize,
+    frame_step: usize,
+    root: Isometry3<f64>,
+    target: &mut FrameState,
+) -> Option<usize> {
+    target.root = root;
+    let mut any = false;
+    let mut span = 0usize;
+    for j in 0..geom.len() {
+        target.rotations[j] = motion.rotations[j][f];
+        target.angles[j] = motion.angles[j][f];
+        if motion.used[children[j]][f] {
+            continue;
+        }
+        let k = seen[j].partition_point(|&x| x < f);
+        let (a, b) = match (k.checked_sub(1).map(|i| seen[j][i]), seen[j].get(k).copied()) {
+            (Some(a), Some(b)) => (a, b),
+            (Some(a), None) => (a, a),
+            (None, Some(b)) => (b, b),
+            (None, None) => continue,
+        };
+        any = true;
+        span = span.max((b - a) * frame_step);
+        let t = if b > a { (f - a) as f64 / (b - a) as f64 } else { 0.0 };
+        match &geom[j].kind {
+            JointKind::Spherical => {
+                let (qa, qb) = (motion.rotations[j][a], motion.rotations[j][b]);
+                target.rotations[j] = qa.try_slerp(&qb, t, 1e-9).unwrap_or(qa);
+            }
+            JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
+                let th = motion.angles[j][a] * (1.0 - t) + motion.angles[j][b] * t;
+                target.angles[j] = th;
+                target.rotations[j] =
+                    UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
+                        * zero_rotation;
+            }
+        }
+    }
+    any.then_some(span)
 }
 
 /// Interpolates each joint's motion across the frames where nothing beyond it was measured
