@@ -860,7 +860,7 @@ fn bridge_left_out(
     let todo: Vec<usize> =
         (0..nf).filter(|&f| motion.root[f].is_some() && !children.iter().all(|&c| motion.used[c][f])).collect();
     let before = &*motion;
-    let solved: Vec<(Vec<(usize, FrameState, Vec<(f64, f64)>)>, usize)> = todo
+    let solved: Vec<(Vec<Bridged>, usize)> = todo
         .par_chunks(FRAME_CHUNK / 4)
         .map(|chunk| {
             let mut solver = FrameSolver::new(topo, geom, noise);
@@ -909,6 +909,9 @@ fn bridge_left_out(
         }
     }
 }
+
+/// A frame re-solved by [`bridge_left_out`]: its number, state and segment errors.
+type Bridged = (usize, FrameState, Vec<(f64, f64)>);
 
 /// The state frame `f` is pulled towards: its own motion, with each joint into a left-out
 /// segment interpolated from the nearest frames that saw that segment. Gives the longest span
