@@ -892,7 +892,6 @@ fn bridge_left_out(
                     solver.errors(&mut errors);
                     out.push((f, st, errors));
                 }
-                JointKind::Fixed { .. } => {}
             }
             (out, solver.capped_fits)
         })
@@ -958,6 +957,7 @@ fn bridge_target(
                     UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(*axis_in_parent), th)
                         * zero_rotation;
             }
+            JointKind::Fixed { .. } => {}
         }
     }
     any.then_some(span)
