@@ -152,14 +152,20 @@ impl Markers {
     }
 }
 
-/// The least-squares rigid transform taking `local` points onto `world` points (Kabsch).
-fn rigid_fit(local: &[Vector3<f64>], world: &[Vector3<f64>]) -> Option<Isometry3<f64>> {
-    let n = local.len() as f64;
-    let cl = local.iter().sum::<Vector3<f64>>() / n;
-    let cw = world.iter().sum::<Vector3<f64>>() / n;
+/// The least-squares rigid transform taking `local` points onto `world` points (Kabsch),
+/// each pair weighted by `weights` where given (alike otherwise).
+pub(crate) fn rigid_fit(
+    local: &[Vector3<f64>],
+    world: &[Vector3<f64>],
+    weights: Option<&[f64]>,
+) -> Option<Isometry3<f64>> {
+    let w = |i: usize| weights.map_or(1.0, |w| w[i]);
+    let sw: f64 = (0..local.len()).map(w).sum();
+    let cl = local.iter().enumerate().map(|(i, p)| p * w(i)).sum::<Vector3<f64>>() / sw;
+    let cw = world.iter().enumerate().map(|(i, p)| p * w(i)).sum::<Vector3<f64>>() / sw;
     let mut h = Matrix3::zeros();
-    for (l, w) in local.iter().zip(world) {
-        h += (w - cw) * (l - cl).transpose();
+    for (i, (l, x)) in local.iter().zip(world).enumerate() {
+        h += w(i) * (x - cw) * (l - cl).transpose();
     }
     let svd = h.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
@@ -243,7 +249,7 @@ fn cluster_poses(path: &Path, seg: &str, markers: &Markers, ids: &[usize]) -> Re
             .map(|f| {
                 let (l, w): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) =
                     at(f).iter().zip(layout).filter_map(|(p, l)| p.map(|p| (*l, p))).unzip();
-                if l.len() < 3 { None } else { rigid_fit(&l, &w) }
+                if l.len() < 3 { None } else { rigid_fit(&l, &w, None) }
             })
             .collect()
     };
@@ -285,11 +291,11 @@ mod tests {
             UnitQuaternion::from_scaled_axis(Vector3::new(0.4, -1.1, 0.7)),
         );
         let world: Vec<Vector3<f64>> = local.iter().map(|l| (truth * Point3::from(*l)).coords).collect();
-        let fit = rigid_fit(&local, &world).unwrap();
+        let fit = rigid_fit(&local, &world, None).unwrap();
         assert_relative_eq!(fit.translation.vector, truth.translation.vector, epsilon = 1e-12);
         assert!(fit.rotation.angle_to(&truth.rotation) < 1e-12);
         // Three of the four markers are enough.
-        let fit3 = rigid_fit(&local[1..], &world[1..]).unwrap();
+        let fit3 = rigid_fit(&local[1..], &world[1..], None).unwrap();
         assert!(fit3.rotation.angle_to(&truth.rotation) < 1e-12);
     }
 

@@ -22,10 +22,11 @@
 use super::noise::Noise;
 use crate::capture::{Capture, SegmentTrack};
 use crate::error::{Error, Location, Result};
+use crate::input::c3d::rigid_fit;
 use crate::input::point_sets::PointRole;
 use crate::input::points::Points;
 use crate::topology::{JointType, Topology};
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use std::path::Path;
 
 /// Half-width of the smoothing window, in seconds.
@@ -322,23 +323,6 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
         })
         .collect();
     (out, rejected)
-}
-
-/// The weighted least-squares rigid transform taking `local` onto `world` (Kabsch).
-fn rigid_fit(local: &[Vector3<f64>], world: &[Vector3<f64>], w: &[f64]) -> Option<Isometry3<f64>> {
-    let sw: f64 = w.iter().sum();
-    let cl = local.iter().zip(w).map(|(p, w)| p * *w).sum::<Vector3<f64>>() / sw;
-    let cw = world.iter().zip(w).map(|(p, w)| p * *w).sum::<Vector3<f64>>() / sw;
-    let mut h = Matrix3::zeros();
-    for ((l, x), wt) in local.iter().zip(world).zip(w) {
-        h += *wt * (x - cw) * (l - cl).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let d = (u * vt).determinant().signum();
-    let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Some(Isometry3::from_parts(Translation3::from(cw - rot * cl), rot))
 }
 
 /// How a segment is posed.
@@ -847,7 +831,7 @@ fn cluster_poses(
                     let l: Vec<Vector3<f64>> = use_k.iter().map(|&k| layout[k]).collect();
                     let x: Vec<Vector3<f64>> = use_k.iter().map(|&k| sm[ids[k]][f].expect("seen")).collect();
                     let wk: Vec<f64> = use_k.iter().map(|&k| w[k]).collect();
-                    let pose = rigid_fit(&l, &x, &wk)?;
+                    let pose = rigid_fit(&l, &x, Some(&wk))?;
                     let worst = use_k
                         .iter()
                         .enumerate()
