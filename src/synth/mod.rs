@@ -624,6 +624,18 @@ fn jump_flags(meas: &[&[Option<Isometry3<f64>>]], flagged: &[bool], nj: usize) -
     out
 }
 
+/// Keeps frame `f`'s solved state and which segments it used.
+fn store_frame(motion: &mut frames::Motion, f: usize, st: &FrameState, used: &[bool]) {
+    motion.root[f] = Some(st.root);
+    for (j, q) in st.rotations.iter().enumerate() {
+        motion.rotations[j][f] = *q;
+        motion.angles[j][f] = st.angles[j];
+    }
+    for (s, &u) in used.iter().enumerate() {
+        motion.used[s][f] = u;
+    }
+}
+
 /// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
 pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &FrameInput) -> frames::Motion {
     let FrameInput { meas, noise, flagged, jumps, frame_step, progress } = *input;
@@ -679,16 +691,6 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
     let mut st = held.clone();
     let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
     let mut used = vec![false; ns];
-    let store = |f: usize, st: &FrameState, used: &[bool], motion: &mut frames::Motion| {
-        motion.root[f] = Some(st.root);
-        for j in 0..nj {
-            motion.rotations[j][f] = st.rotations[j];
-            motion.angles[j][f] = st.angles[j];
-        }
-        for s in 0..ns {
-            motion.used[s][f] = used[s];
-        }
-    };
     // Second look: a used sample far outside its segment's usual residual is a glitch the
     // joint fits did not see; leave it out and solve that frame again.
     let mut typical = vec![0.0; ns];
@@ -738,7 +740,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
                     motion.outlier[s][f] = true;
                 }
             }
-            store(f, &st, &used, &mut motion);
+            store_frame(&mut motion, f, &st, &used);
         }
     }
     bridge_left_out(topo, geom, noise, meas, &mut motion, nf, frame_step);
@@ -813,14 +815,7 @@ fn first_pass(
         if solver.initial_state_with(&frame_meas, &used, &held, before, &mut st) {
             cost[f * ns..(f + 1) * ns].copy_from_slice(solver.fit(&mut st, &frame_meas, &used));
             solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
-            motion.root[f] = Some(st.root);
-            for j in 0..nj {
-                motion.rotations[j][f] = st.rotations[j];
-                motion.angles[j][f] = st.angles[j];
-            }
-            for s in 0..ns {
-                motion.used[s][f] = used[s];
-            }
+            store_frame(&mut motion, f, &st, &used);
             std::mem::swap(&mut held, &mut held2);
             held.clone_from(&st);
         }
