@@ -363,15 +363,7 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         reference_frame: 0,
         joints,
         // SPEC: a chain ends at its last segment's origin unless the topology says otherwise.
-        ends: topo
-            .chains
-            .iter()
-            .map(|c| SolvedEnd {
-                segment: c.end_segment,
-                chain: c.name.clone(),
-                point_in_segment: topo.end_points[c.end_segment],
-            })
-            .collect(),
+        ends: SolvedEnd::of_topology(topo),
         topology: topo.clone(),
         root_poses,
         segment_fit: vec![SegmentFit::default(); ns],

@@ -90,6 +90,21 @@ pub struct SolvedEnd {
     pub point_in_segment: Vector3<f64>,
 }
 
+impl SolvedEnd {
+    /// The chain ends of `topo`: each chain's last segment with its end point (SPEC: the
+    /// segment's origin unless the topology gives one).
+    pub fn of_topology(topo: &Topology) -> Vec<SolvedEnd> {
+        topo.chains
+            .iter()
+            .map(|c| SolvedEnd {
+                segment: c.end_segment,
+                chain: c.name.clone(),
+                point_in_segment: topo.end_points[c.end_segment],
+            })
+            .collect()
+    }
+}
+
 /// Residuals between the solved skeleton's segment poses and the measured ones.
 #[derive(Debug, Clone, Default)]
 pub struct SegmentFit {

@@ -414,16 +414,19 @@ fn run_in_process(target: Target, bytes: &[u8], file: &Path, extra: &Path) -> Ou
     }
 }
 
-/// The legs of human-pelvis, which the Eb015pi marker set poses.
-fn legs() -> Topology {
-    let v = serde_json::json!({"root": "pelvis", "joints": [
+/// The legs of human-pelvis, which the Eb015pi marker set poses, as a topology file.
+fn legs_json() -> serde_json::Value {
+    serde_json::json!({"root": "pelvis", "joints": [
         {"name": "left_hip", "type": "spherical", "parent": "pelvis", "child": "left_thigh"},
         {"name": "left_knee", "type": "revolute", "parent": "left_thigh", "child": "left_shank"},
         {"name": "left_ankle", "type": "revolute", "parent": "left_shank", "child": "left_foot"},
         {"name": "right_hip", "type": "spherical", "parent": "pelvis", "child": "right_thigh"},
         {"name": "right_knee", "type": "revolute", "parent": "right_thigh", "child": "right_shank"},
-        {"name": "right_ankle", "type": "revolute", "parent": "right_shank", "child": "right_foot"}]});
-    Topology::from_json(Path::new("legs"), &v).unwrap()
+        {"name": "right_ankle", "type": "revolute", "parent": "right_shank", "child": "right_foot"}]})
+}
+
+fn legs() -> Topology {
+    Topology::from_json(Path::new("legs"), &legs_json()).unwrap()
 }
 
 /// One run of the real binary: exit 0 with outputs that read back, or 1/2 with one error line
@@ -513,13 +516,7 @@ fn mutated_inputs_end_in_one_error_line_or_finite_outputs() {
     let d = dir.path();
     std::fs::write(d.join("pose.json"), &s.small_pose).unwrap();
     std::fs::write(d.join("in.bvh"), &s.bvh[0].1).unwrap();
-    let legs_json = serde_json::json!({"root": "pelvis", "joints": [
-        {"name": "left_hip", "type": "spherical", "parent": "pelvis", "child": "left_thigh"},
-        {"name": "left_knee", "type": "revolute", "parent": "left_thigh", "child": "left_shank"},
-        {"name": "left_ankle", "type": "revolute", "parent": "left_shank", "child": "left_foot"},
-        {"name": "right_hip", "type": "spherical", "parent": "pelvis", "child": "right_thigh"},
-        {"name": "right_knee", "type": "revolute", "parent": "right_thigh", "child": "right_shank"},
-        {"name": "right_ankle", "type": "revolute", "parent": "right_shank", "child": "right_foot"}]});
+    let legs_json = legs_json();
     std::fs::write(d.join("legs.json"), serde_json::to_vec(&legs_json).unwrap()).unwrap();
     let sets: Vec<PathBuf> = s
         .c3d

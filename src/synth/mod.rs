@@ -401,15 +401,7 @@ pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<
             },
         })
         .collect();
-    let ends = topo
-        .chains
-        .iter()
-        .map(|c| SolvedEnd {
-            segment: c.end_segment,
-            chain: c.name.clone(),
-            point_in_segment: topo.end_points[c.end_segment],
-        })
-        .collect();
+    let ends = SolvedEnd::of_topology(topo);
     let skeleton = Skeleton {
         topology: topo.clone(),
         frame_rate: capture.frame_rate,

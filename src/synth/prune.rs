@@ -78,15 +78,7 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
             type_choice: choices[j],
         });
     }
-    let ends = full
-        .chains
-        .iter()
-        .map(|c| SolvedEnd {
-            segment: c.end_segment,
-            chain: c.name.clone(),
-            point_in_segment: full.end_points[c.end_segment],
-        })
-        .collect();
+    let ends = SolvedEnd::of_topology(full);
     let mut out = Skeleton {
         topology: full.clone(),
         joints,
