@@ -20,6 +20,10 @@ pub struct JointError {
     pub line_m: Option<f64>,
     /// RMS over the frames where both have a position, of the joint position error (metres).
     pub position_rms_m: f64,
+    /// Free: RMS over the frames of the angle between the solved and the true rotation since
+    /// the reference frame (radians). With `position_rms_m` it compares the joint's whole pose.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rotation_rms_rad: Option<f64>,
 }
 
 /// The whole comparison.
@@ -113,6 +117,16 @@ pub fn evaluate(truth: &Report, report: &Report, report_path: &Path) -> Result<E
         }
         sum2 += j2;
         n += jn;
+        let rotation_rms_rad = match (&t.rotations, &r.rotations) {
+            (Some(tr), Some(rr)) if t.kind == "free" && !tr.is_empty() => {
+                let q = |c: &[f64; 4]| {
+                    nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(c[3], c[0], c[1], c[2]))
+                };
+                let s: f64 = tr.iter().zip(rr).map(|(a, b)| q(a).angle_to(&q(b)).powi(2)).sum();
+                Some((s / tr.len().min(rr.len()).max(1) as f64).sqrt())
+            }
+            _ => None,
+        };
         joints.push(JointError {
             name: t.name.clone(),
             kind: t.kind.clone(),
@@ -120,6 +134,7 @@ pub fn evaluate(truth: &Report, report: &Report, report_path: &Path) -> Result<E
             axis_rad,
             line_m,
             position_rms_m: if jn > 0 { (j2 / jn as f64).sqrt() } else { 0.0 },
+            rotation_rms_rad,
         });
     }
     Ok(Evaluation { joints, position_rms_m: if n > 0 { (sum2 / n as f64).sqrt() } else { 0.0 } })

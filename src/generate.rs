@@ -144,7 +144,7 @@ fn random_layout(topo: &Topology, rng: &mut ChaCha8Rng) -> (Vec<JointLayout>, Ve
         let base = topo.previous_joint(j).map(|p| joints[p].point).unwrap_or_else(Vector3::zeros);
         let point = base + unit_random(rng) * rng.random_range(0.15..0.35);
         let range = match tj.kind {
-            JointType::Spherical => (0.0, 40.0),
+            JointType::Spherical | JointType::Free => (0.0, 40.0),
             JointType::Revolute => (-45.0, 45.0),
             JointType::Fixed => (0.0, 0.0),
         };
@@ -234,6 +234,12 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
                 v = Vector3::zeros();
                 JointKind::Fixed { rotation: p.rotation.inverse() * c.rotation }
             }
+            JointType::Free => {
+                // A free joint's point is its child's origin too; it slides from there.
+                u = (p.inverse() * Point3::from(c.translation.vector)).coords;
+                v = Vector3::zeros();
+                JointKind::Free
+            }
         };
         geometry.push((kind, u, v));
     }
@@ -241,6 +247,15 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
     let spherical_waves: Vec<[Wave; 3]> =
         (0..nj).map(|_| [Wave::new(&mut rng), Wave::new(&mut rng), Wave::new(&mut rng)]).collect();
     let hinge_waves: Vec<Wave> = (0..nj).map(|_| Wave::new(&mut rng)).collect();
+    // A free joint's slide, from a stream of its own: topologies without one draw as before.
+    let mut slide_rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x0073_6c69_6465);
+    let slide_waves: Vec<[Wave; 3]> = (0..nj)
+        .map(|j| {
+            let free = topo.joints[j].kind == JointType::Free;
+            std::array::from_fn(|_| if free { Wave::new(&mut slide_rng) } else { Wave { parts: [(0.0, 0.0, 0.0); 3] } })
+        })
+        .collect();
+    let mut rel_trans = vec![Vec::with_capacity(opts.frames); nj];
     let root_phase = rng.random_range(0.0..TAU);
     let walk_radius = rng.random_range(2.0..4.0);
     let root_waves = [Wave::new(&mut rng), Wave::new(&mut rng), Wave::new(&mut rng)];
@@ -269,7 +284,21 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
         for (j, tj) in topo.joints.iter().enumerate() {
             let (kind, u, v) = &geometry[j];
             let parent_rest = rest[tj.parent].rotation;
+            let mut point = *u;
             let q = match kind {
+                JointKind::Free => {
+                    let amp = layout[j].range.1.to_radians();
+                    let amp = range_cap.map_or(amp, |c| amp.min(c));
+                    let w = Vector3::from_fn(|k, _| amp * spherical_waves[j][k].at(t));
+                    // Up to 0.5 m each way along world-at-rest axes, from its rest place.
+                    let slide = Vector3::from_fn(|k, _| 0.5 * (slide_waves[j][k].at(t) - slide_waves[j][k].at(0.0)));
+                    point = u + parent_rest.inverse() * slide;
+                    rel_trans[j].push(point);
+                    hinge[j].push(0.0);
+                    UnitQuaternion::from_scaled_axis(parent_rest.inverse() * w)
+                        * parent_rest.inverse()
+                        * rest[tj.child].rotation
+                }
                 JointKind::Spherical => {
                     let amp = layout[j].range.1.to_radians();
                     let amp = range_cap.map_or(amp, |c| amp.min(c));
@@ -297,7 +326,7 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
                 }
             };
             rel_rot[j].push(q);
-            poses[tj.child] = poses[tj.parent] * Isometry3::from_parts(Translation3::from(u - q * v), q);
+            poses[tj.child] = poses[tj.parent] * Isometry3::from_parts(Translation3::from(point - q * v), q);
         }
         root_poses.push(Some(root));
         for s in 0..ns {
@@ -350,11 +379,12 @@ pub fn generate(topo: &Topology, opts: &GenerateOptions) -> Generated {
             } else {
                 Vec::new()
             },
-            relative_rotations: if matches!(kind, JointKind::Spherical) {
+            relative_rotations: if matches!(kind, JointKind::Spherical | JointKind::Free) {
                 std::mem::take(&mut rel_rot[j])
             } else {
                 Vec::new()
             },
+            relative_translations: std::mem::take(&mut rel_trans[j]),
             kind,
             center_in_parent: u,
             center_in_child: v,

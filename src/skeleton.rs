@@ -23,6 +23,10 @@ pub enum JointKind {
     /// No motion: the child keeps `rotation` relative to the parent (in the parent's frame) in
     /// every frame; its point is the child's origin.
     Fixed { rotation: UnitQuaternion<f64> },
+    /// Six degrees of freedom: the child's whole pose relative to the parent is free in every
+    /// frame ([`SolvedJoint::relative_rotations`] and [`SolvedJoint::relative_translations`]);
+    /// its point is the child's origin.
+    Free,
 }
 
 /// Why a joint got its type when the type was synthesized from the motion (`--topology auto`).
@@ -55,10 +59,13 @@ pub struct SolvedJoint {
     /// RMS over the frames of the distance between the joint point carried by the measured
     /// parent and by the measured child pose, in metres.
     pub residual_rms_m: f64,
-    /// Spherical joints only (empty for the others, see [`SolvedJoint::relative_rotation`]):
-    /// per frame, the child's rotation relative to the parent in the parent's frame (absolute,
-    /// not relative to the reference frame).
+    /// Spherical and free joints only (empty for the others, see
+    /// [`SolvedJoint::relative_rotation`]): per frame, the child's rotation relative to the
+    /// parent in the parent's frame (absolute, not relative to the reference frame).
     pub relative_rotations: Vec<UnitQuaternion<f64>>,
+    /// Free joints only (empty for the others): per frame, the child's origin in the parent's
+    /// frame, in metres (absolute; `center_in_parent` is the reference frame's).
+    pub relative_translations: Vec<Vector3<f64>>,
     /// Revolute joints only: per frame, the absolute hinge angle in radians.
     pub hinge_angles: Vec<f64>,
     /// Where the type was synthesized from the motion: the figures it was chosen by.
@@ -72,6 +79,7 @@ impl SolvedJoint {
             JointKind::Spherical => JointType::Spherical,
             JointKind::Revolute { .. } => JointType::Revolute,
             JointKind::Fixed { .. } => JointType::Fixed,
+            JointKind::Free => JointType::Free,
         }
     }
 
@@ -80,7 +88,7 @@ impl SolvedJoint {
     /// `zero_rotation`, for a fixed joint its one rotation.
     pub fn relative_rotation(&self, frame: usize) -> UnitQuaternion<f64> {
         match &self.kind {
-            JointKind::Spherical => self.relative_rotations[frame],
+            JointKind::Spherical | JointKind::Free => self.relative_rotations[frame],
             JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                 UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), self.hinge_angles[frame])
                     * zero_rotation
@@ -92,7 +100,16 @@ impl SolvedJoint {
     /// The child's pose in the parent's frame at `frame`.
     pub fn relative_pose(&self, frame: usize) -> Isometry3<f64> {
         let q = self.relative_rotation(frame);
-        Isometry3::from_parts((self.center_in_parent - q * self.center_in_child).into(), q)
+        Isometry3::from_parts((self.point_in_parent(frame) - q * self.center_in_child).into(), q)
+    }
+
+    /// The joint point in the parent's frame at `frame`, in metres: `center_in_parent`, or for
+    /// a free joint the child's origin in that frame.
+    pub fn point_in_parent(&self, frame: usize) -> Vector3<f64> {
+        match self.kind {
+            JointKind::Free => self.relative_translations[frame],
+            _ => self.center_in_parent,
+        }
     }
 }
 
@@ -295,7 +312,7 @@ impl Skeleton {
     /// The world position of every joint point at `frame`.
     pub fn joint_positions(&self, frame: usize) -> Option<Vec<Point3<f64>>> {
         let poses = self.segment_poses(frame)?;
-        Some(self.joints.iter().map(|j| poses[j.parent] * Point3::from(j.center_in_parent)).collect())
+        Some(self.joints.iter().map(|j| poses[j.parent] * Point3::from(j.point_in_parent(frame))).collect())
     }
 
     /// The revolute angle of `joint` at `frame` relative to the reference frame, in radians
@@ -303,6 +320,13 @@ impl Skeleton {
     pub fn angle_from_reference(&self, joint: usize, frame: usize) -> f64 {
         let a = &self.joints[joint].hinge_angles;
         a[frame] - a[self.reference_frame]
+    }
+
+    /// The free joint `joint`'s translation at `frame` relative to the reference frame, in the
+    /// parent's frame, in metres: where its point is from where it was at the reference frame.
+    pub fn translation_from_reference(&self, joint: usize, frame: usize) -> Vector3<f64> {
+        let j = &self.joints[joint];
+        j.point_in_parent(frame) - j.point_in_parent(self.reference_frame)
     }
 
     /// The spherical rotation of `joint` at `frame` relative to the reference frame, in the

@@ -15,6 +15,8 @@ pub struct Summary {
     pub revolute: usize,
     /// Joints that do not move (`--topology auto` finds them).
     pub fixed: usize,
+    /// Joints with six degrees of freedom (a character's hips under a shared root, a prop).
+    pub free: usize,
     /// Over all segments and frames, in metres.
     pub position_rms_m: f64,
     /// Over all segments and frames, in degrees.
@@ -38,6 +40,7 @@ impl Summary {
             joints: sk.joints.len(),
             revolute: sk.joints.iter().filter(|j| j.joint_type() == JointType::Revolute).count(),
             fixed: sk.joints.iter().filter(|j| j.joint_type() == JointType::Fixed).count(),
+            free: sk.joints.iter().filter(|j| j.joint_type() == JointType::Free).count(),
             position_rms_m,
             orientation_rms_deg,
             worst_joint,
@@ -52,10 +55,11 @@ impl Summary {
             let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
             out.push(format!("wrote {}", names.join(", ")));
         }
-        let spherical = self.joints - self.revolute - self.fixed;
+        let spherical = self.joints - self.revolute - self.fixed - self.free;
         let fixed = if self.fixed > 0 { format!(", {} fixed", self.fixed) } else { String::new() };
+        let free = if self.free > 0 { format!(", {} free", self.free) } else { String::new() };
         out.push(format!(
-            "solved {} of {}: {} ({} revolute, {} spherical{fixed})",
+            "solved {} of {}: {} ({} revolute, {} spherical{fixed}{free})",
             count(self.frames, "frame"),
             count(self.segments, "segment"),
             count(self.joints, "joint"),

@@ -1,4 +1,4 @@
-//! The joint tree: segments connected by spherical, revolute and fixed joints, with the built-in
+//! The joint tree: segments connected by spherical, revolute, fixed and free joints, with the built-in
 //! skeletons `human` (the seed's five chains from the chest) and `human-pelvis`.
 
 use crate::capture::MAX_COORDINATE_M;
@@ -17,6 +17,9 @@ pub enum JointType {
     Revolute,
     /// No degree of freedom: the child moves with the parent; its point is the child's origin.
     Fixed,
+    /// Six degrees of freedom (three rotations, three translations): the child's whole pose
+    /// relative to the parent, per frame; its point is the child's origin.
+    Free,
 }
 
 impl JointType {
@@ -26,6 +29,7 @@ impl JointType {
             JointType::Spherical => "spherical",
             JointType::Revolute => "revolute",
             JointType::Fixed => "fixed",
+            JointType::Free => "free",
         }
     }
 }
@@ -164,10 +168,13 @@ impl Topology {
                 "spherical" => JointType::Spherical,
                 "revolute" => JointType::Revolute,
                 "fixed" => JointType::Fixed,
+                "free" => JointType::Free,
                 other => {
                     return Err(bad(
                         Location::joint(&name).with_field("type"),
-                        format!("unknown joint type \"{other}\", expected \"spherical\", \"revolute\" or \"fixed\""),
+                        format!(
+                            "unknown joint type \"{other}\", expected \"spherical\", \"revolute\", \"fixed\" or \"free\""
+                        ),
                     ));
                 }
             };
@@ -386,6 +393,29 @@ impl Topology {
             left_out.join(", ")
         );
         Ok((cut, Some(note)))
+    }
+
+    /// The part of this topology rooted at segment `root` that holds the segments `inside`
+    /// marks (a connected part: each one's parent joint, but the root's, joins it to another
+    /// inside), with their joints, chain names and end points. An error when it has no joint.
+    pub fn part(&self, root: usize, inside: &[bool]) -> Result<Topology> {
+        let specs: Vec<JointSpec> = self
+            .joints
+            .iter()
+            .filter(|j| inside[j.parent] && inside[j.child] && j.child != root)
+            .map(|j| JointSpec {
+                name: j.name.clone(),
+                kind: j.kind,
+                parent: self.segments[j.parent].clone(),
+                child: self.segments[j.child].clone(),
+                chain: j.chain.clone(),
+            })
+            .collect();
+        let ends: Vec<(String, Vector3<f64>)> = (0..self.segments.len())
+            .filter(|&s| inside[s] && self.child_joints[s].is_empty())
+            .map(|s| (self.segments[s].clone(), self.end_points[s]))
+            .collect();
+        Self::build(self.source.clone(), &self.segments[root], specs, ends, Path::new(&self.source))
     }
 
     /// [`chain_of`](Self::chain_of) of every joint, in one pass over the chains.

@@ -474,13 +474,33 @@ fn several_characters_under_one_root_are_each_recognised() {
     assert!(n.iter().any(|x| x.starts_with("the characters stand along +Y")), "{n:?}");
     assert!(n.iter().any(|x| x.starts_with("character 1 of 2 (from A_Hips): a humanoid by")), "{n:?}");
     assert!(n.iter().any(|x| x.starts_with("character 2 of 2 (from B_mixamorig:Hips): a humanoid by")), "{n:?}");
-    // Each character walks about under World, which no turning joint can follow: a warning.
+    // Each character walks about under World: the joint into each is free, with a note.
     assert!(
-        n.iter().any(|x| x.starts_with("warning: A_Hips, B_mixamorig:Hips translate against the joint above")),
+        n.iter().any(|x| x == "A_Hips, B_mixamorig:Hips translate against the joint above: the joint into each is free (three rotations and three translations)"),
         "{n:?}"
     );
-    // Every joint kept, World and both characters.
-    assert_eq!(types(&rep).len(), 19 + 55);
+    // Every joint kept, World and both characters; the hips free, no other joint.
+    let t = types(&rep);
+    assert_eq!(t.len(), 19 + 55);
+    let free: Vec<&str> = t.iter().filter(|(_, k)| k == "free").map(|(n, _)| n.as_str()).collect();
+    assert_eq!(free, ["A_Hips", "B_mixamorig_Hips"]);
+    // The output's joints follow the input's as a single character's do: before free joints
+    // the median was 31 mm and one character's hips 775 mm off.
+    let errors = common::bvh_motion_errors(&d.join("two.bvh"), 0.01, &d.join("two_out.bvh"), 1.0);
+    assert_eq!(errors.len(), 1 + 19 + 55, "every joint in both files");
+    let median = common::median_error(&errors);
+    let worst = errors.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+    eprintln!("two characters: median motion error {:.4} mm, worst {} {:.4} mm", median * 1e3, worst.0, worst.1 * 1e3);
+    assert!(median <= 1e-3, "median motion error {median} m");
+    for hips in ["A_Hips", "B_mixamorig_Hips"] {
+        let e = errors.iter().find(|e| e.0 == hips).unwrap().1;
+        assert!(e < 1e-4, "{hips}: {e} m off");
+    }
+    assert!(worst.1 < 5e-3, "{worst:?}");
+    // The free joints move in the report as in the files: translations per frame.
+    let hips = rep["joints"].as_array().unwrap().iter().find(|j| j["name"] == "A_Hips").unwrap();
+    assert_eq!(hips["translations"].as_array().unwrap().len(), hips["positions"].as_array().unwrap().len());
+    assert!(hips["rotations"].is_array() && hips.get("angles").is_none());
     let chars = rep["characters"].as_array().unwrap();
     assert_eq!(chars.len(), 2);
     assert_eq!(chars[0]["root"], "A_Hips");

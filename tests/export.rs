@@ -212,9 +212,13 @@ fn check_bvh(path: &Path, rep: &Value, scale: f64) {
     let frames = rep["frame_count"].as_u64().unwrap() as usize;
     assert_eq!(bvh.frames().count(), frames);
     let joints: Vec<bvh_anim::Joint> = bvh.joints().collect();
+    let joint_type = |name: &str| {
+        rep["joints"].as_array().unwrap().iter().find(|x| x["name"] == name).map(|x| x["type"].as_str().unwrap())
+    };
     for j in &joints {
         let n = j.data().channels().len();
-        assert!(n == 3 || (j.data().is_root() && n == 6), "{}: {n} channels", j.data().name());
+        let sliding = j.data().is_root() || joint_type(&j.data().name().to_string()) == Some("free");
+        assert_eq!(n, if sliding { 6 } else { 3 }, "{}: {n} channels", j.data().name());
     }
     let mut worst: f64 = 0.0;
     for (f, frame) in bvh.frames().enumerate() {
@@ -237,8 +241,10 @@ fn check_bvh(path: &Path, rep: &Value, scale: f64) {
             }
             let o = d.offset();
             let offset = Vector3::new(o.x as f64, o.y as f64, o.z as f64) / scale;
+            // A joint's position channels replace its OFFSET (a free joint's); the root's add to it.
+            let sliding = d.channels().len() == 6;
             let g = match d.parent_index() {
-                Some(p) => (global[p].0 + global[p].1 * offset, global[p].1 * rot),
+                Some(p) => (global[p].0 + global[p].1 * if sliding { pos } else { offset }, global[p].1 * rot),
                 None => (offset + pos, rot),
             };
             global.push(g);
@@ -339,6 +345,93 @@ fn a_topology_file() {
     for end in ["b_end", "e_end", "f_end"] {
         g.node(end);
     }
+}
+
+/// Free joints: a prop of two segments on the root, a lone ball on a moving segment. The
+/// glTF animates their nodes' translations, the BVH gives them position channels, and both
+/// follow the report; `evaluate` compares them with the truth frame by frame.
+#[test]
+fn a_topology_file_with_free_joints() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let topo = serde_json::json!({"root": "base", "joints": [
+        {"name": "j1", "type": "spherical", "parent": "base", "child": "a"},
+        {"name": "j2", "type": "revolute", "parent": "a", "child": "b"},
+        {"name": "prop", "type": "free", "parent": "base", "child": "stick"},
+        {"name": "tip", "type": "spherical", "parent": "stick", "child": "tip_part"},
+        {"name": "ball", "type": "free", "parent": "a", "child": "ball_body"}]});
+    std::fs::write(d.join("free.json"), serde_json::to_vec(&topo).unwrap()).unwrap();
+    let r = kinsynth(
+        d,
+        &["generate", "--topology", "free.json", "--out", "poses.json", "--truth", "truth.json", "--noise-mm", "0.5"],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let truth = report(&d.join("truth.json"));
+    let r = kinsynth(
+        d,
+        &[
+            "solve",
+            "poses.json",
+            "--topology",
+            "free.json",
+            "--report",
+            "report.json",
+            "--glb",
+            "f.glb",
+            "--bvh",
+            "f.bvh",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("(1 revolute, 2 spherical, 2 free)"), "{}", r.stderr);
+    let rep = report(&d.join("report.json"));
+    for name in ["prop", "ball"] {
+        let [j, t] =
+            [&rep, &truth].map(|r| r["joints"].as_array().unwrap().iter().find(|j| j["name"] == name).unwrap());
+        assert_eq!(j["type"], "free");
+        assert_eq!(t["type"], "free");
+        assert_eq!(j["center_in_child"], serde_json::json!([0.0, 0.0, 0.0]));
+        // The truth slides by decimetres; the solve follows it to the noise: a lone segment's
+        // measured origin is 0.87 mm RMS off, in every frame and in the reference frame that
+        // translations are taken from.
+        let moved = t["translations"].as_array().unwrap().iter().map(|p| v3(p).norm()).fold(0.0, f64::max);
+        assert!(moved > 0.1, "{name}: the truth slides {moved} m at most");
+        let (solved, truth) = (j["translations"].as_array().unwrap(), t["translations"].as_array().unwrap());
+        assert_eq!(solved.len(), truth.len());
+        let sum2: f64 = solved.iter().zip(truth).map(|(a, b)| (v3(a) - v3(b)).norm_squared()).sum();
+        let rms = (sum2 / solved.len() as f64).sqrt();
+        assert!(rms < 2.5e-3, "{name}: translations off by {rms} m RMS");
+    }
+    check_gltf(&d.join("f.glb"), &rep);
+    check_bvh(&d.join("f.bvh"), &rep, 1.0);
+    validate(&[d.join("f.glb")]);
+    // The glTF's free joint nodes carry translation keys; a turning joint's do not.
+    let g = Loaded::read(&d.join("f.glb"));
+    for (name, moves) in [("prop", true), ("ball", true), ("j1", false), ("tip", false)] {
+        assert_eq!(g.translations.contains_key(&g.node(name)), moves, "{name}");
+    }
+    let r = kinsynth(d, &["evaluate", "--truth", "truth.json", "--report", "report.json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let line = |name: &str| r.stdout.lines().find(|l| l.starts_with(&format!("{name} "))).unwrap().to_owned();
+    for name in ["prop", "ball"] {
+        let l = line(name);
+        let rms_mm: f64 = l.split_whitespace().last().unwrap().parse().unwrap();
+        assert!(l.contains(" free ") && rms_mm < 2.0, "{l}");
+    }
+    // The output BVH reads back in kinsynth with the free joints sliding as in the report.
+    let r = kinsynth(d, &["solve", "f.bvh", "--report", "again.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let again = report(&d.join("again.json"));
+    let kinds: Vec<(String, String)> = again["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| (j["name"].as_str().unwrap().to_owned(), j["type"].as_str().unwrap().to_owned()))
+        .collect();
+    assert!(
+        kinds.contains(&("prop".into(), "free".into())) && kinds.contains(&("ball".into(), "free".into())),
+        "{kinds:?}"
+    );
 }
 
 #[test]

@@ -188,7 +188,7 @@ fn joint_line_rms(solved: &Skeleton, truth: &Skeleton) -> f64 {
                     let ax = (poses[solved.joints[k].parent].rotation * axis_in_parent).normalize();
                     d - ax * ax.dot(&d)
                 }
-                JointKind::Spherical | JointKind::Fixed { .. } => d,
+                JointKind::Spherical | JointKind::Fixed { .. } | JointKind::Free => d,
             };
             s2 += d.norm_squared();
             n += 1;

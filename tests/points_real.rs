@@ -145,7 +145,9 @@ fn mean_distance(sk: &Skeleton, pts: &kinsynth::input::points::Points, joint: &s
                     let a = (poses[sk.joints[j].parent].rotation * axis_in_parent).normalize();
                     (d - a * a.dot(&d)).norm()
                 }
-                kinsynth::skeleton::JointKind::Spherical | kinsynth::skeleton::JointKind::Fixed { .. } => d.norm(),
+                kinsynth::skeleton::JointKind::Spherical
+                | kinsynth::skeleton::JointKind::Fixed { .. }
+                | kinsynth::skeleton::JointKind::Free => d.norm(),
             };
             n += 1.0;
         }

@@ -190,7 +190,7 @@ fn the_reference_frame_is_the_zero_of_every_angle() {
     for (j, joint) in sk.joints.iter().enumerate() {
         match joint.kind {
             kinsynth::JointKind::Revolute { .. } => assert_eq!(sk.angle_from_reference(j, 120), 0.0),
-            kinsynth::JointKind::Spherical | kinsynth::JointKind::Fixed { .. } => {
+            kinsynth::JointKind::Spherical | kinsynth::JointKind::Fixed { .. } | kinsynth::JointKind::Free => {
                 assert!(sk.rotation_from_reference(j, 120).angle() < 1e-12)
             }
         }

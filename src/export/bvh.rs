@@ -1,7 +1,8 @@
 //! The BVH writer. BVH has no rest rotation: every joint's rest frame is world-aligned, its
 //! OFFSET is where its joint point sits from its parent's at the reference frame, and its
 //! channels carry the change of its segment's orientation since the reference frame,
-//! relative to its parent's. Degrees, and metres or centimetres.
+//! relative to its parent's. A free joint also has position channels: where its joint point
+//! is from its parent's, in the parent's frame. Degrees, and metres or centimetres.
 //!
 //! The text is written here rather than through `bvh_anim`: its 0.4 `Builder` drops every
 //! joint (`build()` is an unfinished stub) and `Bvh`'s fields are private, so the only way to
@@ -89,6 +90,8 @@ impl EulerOrder {
 /// file order.
 struct Hierarchy<'a> {
     nodes: &'a [RigNode],
+    /// Per node, whether it has position channels (the root and free joints).
+    sliding: &'a [bool],
     children: &'a [Vec<usize>],
     order: &'a [EulerOrder],
     scale: f64,
@@ -122,7 +125,12 @@ impl Hierarchy<'_> {
             NodeKind::Joint(_) => {
                 let _ = write!(self.text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
                 push_vec(self.text, &self.offset_from_parent(i), self.scale);
-                let _ = writeln!(self.text, "\n{pad}  CHANNELS 3 {}", self.order[i].channels());
+                let channels = self.order[i].channels();
+                if self.sliding[i] {
+                    let _ = writeln!(self.text, "\n{pad}  CHANNELS 6 Xposition Yposition Zposition {channels}");
+                } else {
+                    let _ = writeln!(self.text, "\n{pad}  CHANNELS 3 {channels}");
+                }
             }
             NodeKind::End(_) => {
                 let _ = write!(self.text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
@@ -178,10 +186,26 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
             order[i] = EulerOrder::for_hinge(&(parent_ref.rotation * axis_in_parent));
         }
     }
+    let sliding: Vec<bool> = nodes
+        .iter()
+        .map(|n| match n.kind {
+            NodeKind::Root => true,
+            NodeKind::Joint(j) => matches!(sk.joints[j].kind, JointKind::Free),
+            NodeKind::End(_) => false,
+        })
+        .collect();
+    let free_nodes = sliding.iter().skip(1).any(|&s| s);
     let mut text = String::with_capacity(128 * nn);
     text.push_str("HIERARCHY\n");
-    let mut h =
-        Hierarchy { nodes, children: &children, order: &order, scale, text: &mut text, channel_nodes: Vec::new() };
+    let mut h = Hierarchy {
+        nodes,
+        sliding: &sliding,
+        children: &children,
+        order: &order,
+        scale,
+        text: &mut text,
+        channel_nodes: Vec::new(),
+    };
     h.emit(0, 0);
     let channel_nodes = h.channel_nodes;
     let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {}\n", sk.frame_count, frame_time_text(1.0 / sk.frame_rate));
@@ -190,10 +214,21 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
 
     // Each segment's rotation since the reference frame, relative to its parent's.
     let reference: Vec<UnitQuaternion<f64>> = rig.reference_poses().iter().map(|p| p.rotation).collect();
-    // Every channel node's raw angles at `frame` (radians, each in (−π, π]), and the root's position.
+    // Every channel node's raw angles at `frame` (radians, each in (−π, π]), and the positions
+    // of those with position channels in file order (the root's first: its world position;
+    // a free joint's from its parent node, in the parent's frame).
     let raw = |frame: usize| {
         let poses = rig.segment_poses(frame);
         let delta = |i: usize| poses[nodes[i].segment].rotation * reference[nodes[i].segment].inverse();
+        let world = if free_nodes { rig.world_at(&poses) } else { Vec::new() };
+        let positions: Vec<Vector3<f64>> = channel_nodes
+            .iter()
+            .filter(|&&i| sliding[i])
+            .map(|&i| match nodes[i].parent {
+                Some(p) => delta(p).inverse() * (world[i].translation.vector - world[p].translation.vector),
+                None => poses[0].translation.vector,
+            })
+            .collect();
         let angles: Vec<[f64; 3]> = channel_nodes
             .iter()
             .map(|&i| {
@@ -204,7 +239,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
                 order[i].angles(&local)
             })
             .collect();
-        (angles, poses[0].translation.vector)
+        (angles, positions)
     };
     // Each channel is kept continuous: a frame's angle is its raw angle plus as many full
     // turns as bring it nearest the previous frame's. The turns are whole numbers summed
@@ -255,13 +290,17 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
         let mut line = String::with_capacity(nc * 40);
         for f in range {
             line.clear();
-            let (a, root) = raw(f);
+            let (a, positions) = raw(f);
             if let Some(p) = &previous {
                 turns_between(p, &a, &mut turns);
             }
+            check_f64s(positions.iter().flat_map(|p| p.iter()), "BVH motion")?;
+            let mut positions = positions.iter();
             for (k, (raw_angles, t)) in a.iter().zip(&turns).enumerate() {
-                if k == 0 {
-                    push_vec(&mut line, &root, scale);
+                if sliding[channel_nodes[k]]
+                    && let Some(p) = positions.next()
+                {
+                    push_vec(&mut line, p, scale);
                     line.push(' ');
                 }
                 let mut angles = *raw_angles;
@@ -270,7 +309,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
                         angles[c] += turn * t[c] as f64;
                     }
                 }
-                check_f64s(angles.iter().chain(root.iter()), "BVH motion")?;
+                check_f64s(angles.iter(), "BVH motion")?;
                 let _ = write!(
                     line,
                     "{:.6} {:.6} {:.6}",

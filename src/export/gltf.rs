@@ -225,7 +225,8 @@ fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -> st
         });
     }
 
-    // Animation: times, the root's translation, every root and joint node's rotation.
+    // Animation: times, the root's and every free joint's translation, every root and joint
+    // node's rotation.
     let times: Vec<f32> = (0..nf).map(|f| (f as f64 / sk.frame_rate) as f32).collect();
     // A fixed joint's node does not animate: it keeps its rest rotation.
     let animated: Vec<usize> = (0..nn)
@@ -235,25 +236,41 @@ fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -> st
             _ => true,
         })
         .collect();
+    // A free joint's node slides against its parent node as the root does against the world.
+    let sliding: Vec<usize> = (0..nn)
+        .filter(|&i| match rig.nodes[i].kind {
+            NodeKind::Root => true,
+            NodeKind::Joint(j) => matches!(sk.joints[j].kind, JointKind::Free),
+            NodeKind::End(_) => false,
+        })
+        .collect();
     // Keys are computed in parallel chunks of frames, each into its own part of every
     // channel's buffer.
-    let na = animated.len();
+    let (na, nt) = (animated.len(), sliding.len());
     let mut rotations: Vec<Vec<f32>> = vec![vec![0.0; 4 * nf]; na];
-    let mut root_t: Vec<f32> = vec![0.0; 3 * nf];
+    let mut translations: Vec<Vec<f32>> = vec![vec![0.0; 3 * nf]; nt];
     {
         let chunk = super::FRAME_CHUNK;
-        let mut parts: Vec<(Vec<&mut [f32]>, &mut [f32])> =
-            root_t.chunks_mut(3 * chunk).map(|t| (Vec::with_capacity(na), t)).collect();
+        type Part<'a> = (Vec<&'a mut [f32]>, Vec<&'a mut [f32]>);
+        let mut parts: Vec<Part> =
+            (0..nf.div_ceil(chunk)).map(|_| (Vec::with_capacity(na), Vec::with_capacity(nt))).collect();
         for r in &mut rotations {
             for (part, slice) in parts.iter_mut().zip(r.chunks_mut(4 * chunk)) {
                 part.0.push(slice);
             }
         }
-        parts.into_par_iter().enumerate().for_each(|(c, (mut rot, t_out))| {
+        for t in &mut translations {
+            for (part, slice) in parts.iter_mut().zip(t.chunks_mut(3 * chunk)) {
+                part.1.push(slice);
+            }
+        }
+        parts.into_par_iter().enumerate().for_each(|(c, (mut rot, mut trans))| {
             for (k, f) in (c * chunk..((c + 1) * chunk).min(nf)).enumerate() {
                 let local = rig.local(f);
-                let t = local[0].translation.vector;
-                t_out[3 * k..3 * k + 3].copy_from_slice(&[t.x as f32, t.y as f32, t.z as f32]);
+                for (out, &i) in trans.iter_mut().zip(&sliding) {
+                    let t = local[i].translation.vector;
+                    out[3 * k..3 * k + 3].copy_from_slice(&[t.x as f32, t.y as f32, t.z as f32]);
+                }
                 for (out, &i) in rot.iter_mut().zip(&animated) {
                     out[4 * k..4 * k + 4].copy_from_slice(&to_trs(&local[i]).r);
                 }
@@ -298,7 +315,9 @@ fn build(sk: &Skeleton, rig: &Rig, opts: GltfOptions, uri: Option<String>) -> st
             extras: Default::default(),
         });
     };
-    channel(&mut root, &mut bin, 0, root_t, T::Vec3, json::animation::Property::Translation);
+    for (&i, t) in sliding.iter().zip(translations) {
+        channel(&mut root, &mut bin, i, t, T::Vec3, json::animation::Property::Translation);
+    }
     for (&i, r) in animated.iter().zip(rotations) {
         channel(&mut root, &mut bin, i, r, T::Vec4, json::animation::Property::Rotation);
     }

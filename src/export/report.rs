@@ -64,9 +64,14 @@ pub struct ReportJoint {
     /// Revolute: per frame, radians from the reference frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub angles: Option<Vec<f64>>,
-    /// Spherical: per frame `[x, y, z, w]` relative to the reference frame, in the parent's frame.
+    /// Spherical and free: per frame `[x, y, z, w]` relative to the reference frame, in the
+    /// parent's frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotations: Option<Vec<[f64; 4]>>,
+    /// Free: per frame, in metres in the parent's frame, where the joint point (the child's
+    /// origin) is from where it was at the reference frame (`center_in_parent`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translations: Option<Vec<[f64; 3]>>,
     pub positions: Vec<Option<[f64; 3]>>,
     /// The child segment's name in the input where kinsynth had to change it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -194,7 +199,7 @@ fn segment_pose(sk: &Skeleton, into: &[Option<usize>], seg: usize, frame: usize)
 /// Joint `j`'s world position at `frame` (`None` where the frame is unsolved).
 fn joint_position(sk: &Skeleton, into: &[Option<usize>], j: usize, frame: usize) -> Option<[f64; 3]> {
     let joint = &sk.joints[j];
-    segment_pose(sk, into, joint.parent, frame).map(|p| arr(&(p * Point3::from(joint.center_in_parent)).coords))
+    segment_pose(sk, into, joint.parent, frame).map(|p| arr(&(p * Point3::from(joint.point_in_parent(frame))).coords))
 }
 
 /// End `e`'s world position at `frame` (`None` where the frame is unsolved).
@@ -222,6 +227,9 @@ pub fn build(sk: &Skeleton) -> Report {
         if let Some(rotations) = &mut rj.rotations {
             *rotations = (0..nf).map(|f| rotation_coords(sk, j, f)).collect();
         }
+        if let Some(translations) = &mut rj.translations {
+            *translations = (0..nf).map(|f| arr(&sk.translation_from_reference(j, f))).collect();
+        }
     }
     for (e, re) in report.ends.iter_mut().enumerate() {
         re.positions = (0..nf).map(|f| end_position(sk, &into, e, f)).collect();
@@ -234,7 +242,8 @@ pub fn build(sk: &Skeleton) -> Report {
 fn build_frameless(sk: &Skeleton) -> Report {
     let topo = &sk.topology;
     let nf = sk.frame_count;
-    let reference = placing_frame(sk)
+    let placing = placing_frame(sk);
+    let reference = placing
         .and_then(|f| sk.segment_poses(f))
         .unwrap_or_else(|| vec![nalgebra::Isometry3::identity(); topo.segments.len()]);
     let joints = sk
@@ -246,10 +255,12 @@ fn build_frameless(sk: &Skeleton) -> Report {
                 JointKind::Revolute { axis_in_parent, axis_in_child, .. } => {
                     (Some(*axis_in_parent), Some(*axis_in_child))
                 }
-                JointKind::Spherical | JointKind::Fixed { .. } => (None, None),
+                JointKind::Spherical | JointKind::Fixed { .. } | JointKind::Free => (None, None),
             };
             let revolute = axis_p.is_some();
+            let free = matches!(joint.kind, JointKind::Free);
             let spherical = matches!(joint.kind, JointKind::Spherical);
+            let point_in_parent = joint.point_in_parent(placing.unwrap_or(sk.reference_frame));
             let choice = joint.type_choice;
             ReportJoint {
                 name: joint.name.clone(),
@@ -261,11 +272,12 @@ fn build_frameless(sk: &Skeleton) -> Report {
                 center_in_child: arr(&joint.center_in_child),
                 axis_in_parent: axis_p.as_ref().map(arr),
                 axis_in_child: axis_c.as_ref().map(arr),
-                center_reference: arr(&(parent_ref * Point3::from(joint.center_in_parent)).coords),
+                center_reference: arr(&(parent_ref * Point3::from(point_in_parent)).coords),
                 axis_reference: axis_p.map(|a| arr(&(parent_ref.rotation * a))),
                 residual_rms_m: joint.residual_rms_m,
                 angles: revolute.then(Vec::new),
-                rotations: spherical.then(Vec::new),
+                rotations: (spherical || free).then(Vec::new),
+                translations: free.then(Vec::new),
                 positions: Vec::new(),
                 source_name: sk.source_names.get(&topo.segments[joint.child]).cloned(),
                 rotation_rms_deg: choice.map(|c| c.rotation_rms_deg),
@@ -413,6 +425,10 @@ pub fn write_skeleton(sk: &Skeleton, out: &mut dyn std::io::Write) -> std::io::R
         if rj.rotations.is_some() {
             jo.key("rotations")?;
             frame_list(jo.out, nf, |f| rotation_coords(sk, j, f))?;
+        }
+        if rj.translations.is_some() {
+            jo.key("translations")?;
+            frame_list(jo.out, nf, |f| arr(&sk.translation_from_reference(j, f)))?;
         }
         jo.key("positions")?;
         frame_list(jo.out, nf, |f| joint_position(sk, &into, j, f))?;

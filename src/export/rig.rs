@@ -104,7 +104,7 @@ impl<'a> Rig<'a> {
                 JointKind::Revolute { axis_in_parent, .. } => {
                     frame(&(reference[joint.parent].rotation * axis_in_parent), &dir, true)
                 }
-                JointKind::Spherical | JointKind::Fixed { .. } => {
+                JointKind::Spherical | JointKind::Fixed { .. } | JointKind::Free => {
                     frame(&(reference[joint.child].rotation * Vector3::x()), &dir, false)
                 }
             };

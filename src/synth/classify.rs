@@ -1,6 +1,7 @@
 //! The type of a joint synthesized from its motion (`--topology auto`): `fixed` when the
 //! child does not turn relative to the parent beyond the noise, `revolute` when one axis
-//! explains the turning to within the noise, `spherical` otherwise.
+//! explains the turning to within the noise, `spherical` otherwise. A joint the topology
+//! makes `free` (a BVH joint that translates against its parent) stays free.
 //!
 //! Both tests hold an RMS rotation to the same tolerance: three standard deviations of the
 //! relative rotation's noise (from both segments' estimated noise), at least 0.01° (the
@@ -81,20 +82,26 @@ pub fn synthesize(
             (None, None) => Noise::FLOOR.rotation_rad,
         };
     }
-    let typed: Vec<(JointType, TypeChoice)> = (0..topo.joints.len())
+    // A free joint stays free: its child's pose in the parent is its motion, not a turn.
+    let typed: Vec<Option<(JointType, TypeChoice)>> = (0..topo.joints.len())
         .into_par_iter()
         .map(|j| {
             let tj = &topo.joints[j];
+            if tj.kind == JointType::Free {
+                return None;
+            }
             let at = |s: usize| Noise { translation_m: 0.0, rotation_rad: rotation_noise[s] };
             let tolerance = tolerance_deg_given.unwrap_or_else(|| tolerance_deg(at(tj.parent), at(tj.child)));
-            classify(&relative(j).collect::<Vec<_>>(), tolerance)
+            Some(classify(&relative(j).collect::<Vec<_>>(), tolerance))
         })
         .collect();
     let mut topology = topo.clone();
     let mut choices = Vec::with_capacity(typed.len());
-    for (tj, (kind, choice)) in topology.joints.iter_mut().zip(typed) {
-        tj.kind = kind;
-        choices.push(Some(choice));
+    for (tj, typed) in topology.joints.iter_mut().zip(typed) {
+        if let Some((kind, _)) = typed {
+            tj.kind = kind;
+        }
+        choices.push(typed.map(|(_, choice)| choice));
     }
     Synthesized { topology, choices, rotation_noise: estimated }
 }

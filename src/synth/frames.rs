@@ -79,6 +79,7 @@ impl JointMotion {
                 angles: Vec::with_capacity(frames),
             },
             JointKind::Fixed { rotation } => JointMotion::Fixed(*rotation),
+            JointKind::Free => unreachable!("free joints are solved part by part (synth::free)"),
         }
     }
 
@@ -228,6 +229,7 @@ fn dof(kind: &JointKind) -> usize {
         JointKind::Spherical => 3,
         JointKind::Revolute { .. } => 1,
         JointKind::Fixed { .. } => 0,
+        JointKind::Free => unreachable!("free joints are solved part by part (synth::free)"),
     }
 }
 
@@ -586,7 +588,7 @@ impl<'a> FrameSolver<'a> {
                     self.axis[j] = w;
                     self.g[o] = w.dot(&t);
                 }
-                JointKind::Fixed { .. } => {}
+                JointKind::Fixed { .. } | JointKind::Free => {}
             }
         }
         let o = self.layout.root_offset;
@@ -623,7 +625,7 @@ impl<'a> FrameSolver<'a> {
                     cost += w * r * r;
                     self.g[o] += w * r;
                 }
-                JointKind::Fixed { .. } => {}
+                JointKind::Fixed { .. } | JointKind::Free => {}
             }
         }
         cost
@@ -794,7 +796,7 @@ impl<'a> FrameSolver<'a> {
                     st.angles[j] += dx[o];
                     st.rotations[j] = exp_rotation(&(axis_in_parent * dx[o])) * st.rotations[j];
                 }
-                JointKind::Fixed { .. } => {}
+                JointKind::Fixed { .. } | JointKind::Free => {}
             }
         }
         let o = self.layout.root_offset;
@@ -967,7 +969,7 @@ impl<'a> FrameSolver<'a> {
                     st.angles[j] = prev + crate::skeleton::wrap_angle(a - prev);
                     st.rotations[j] = UnitQuaternion::from_axis_angle(&axis, st.angles[j]) * zero_rotation;
                 }
-                JointKind::Fixed { .. } => {}
+                JointKind::Fixed { .. } | JointKind::Free => {}
             }
         }
         if used[0] {
@@ -1192,7 +1194,7 @@ mod tests {
             match geo.kind {
                 JointKind::Spherical => (0..3).for_each(|k| t[o + k] = rot(Vector3::ith(k, 1.0), c)),
                 JointKind::Revolute { .. } => t[o] = rot(solver.axis[j], c),
-                JointKind::Fixed { .. } => {}
+                JointKind::Fixed { .. } | JointKind::Free => {}
             }
         }
         let o = solver.layout.root_offset;
@@ -1322,7 +1324,7 @@ mod tests {
                             UnitQuaternion::from_axis_angle(&Unit::new_unchecked(*axis_in_parent), st.angles[j])
                                 * zero_rotation;
                     }
-                    JointKind::Fixed { .. } => {}
+                    JointKind::Fixed { .. } | JointKind::Free => {}
                 }
             }
             solver.hold(&st);

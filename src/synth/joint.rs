@@ -382,6 +382,7 @@ pub fn at_child_origin(name: &str, child_name: &str, s: &JointSamples, kind: cra
             JointKind::Revolute { axis_in_parent: q * Vector3::x(), axis_in_child: Vector3::x(), zero_rotation: q }
         }
         crate::topology::JointType::Fixed => JointKind::Fixed { rotation: q },
+        crate::topology::JointType::Free => unreachable!("free joints are solved part by part (synth::free)"),
     };
     JointFit {
         kind,

@@ -12,6 +12,7 @@
 
 pub mod classify;
 pub mod frames;
+pub mod free;
 pub mod joint;
 pub mod noise;
 pub mod points;
@@ -94,7 +95,7 @@ fn min_frames(kind: JointType) -> usize {
     match kind {
         JointType::Spherical => 3,
         JointType::Revolute => 2,
-        JointType::Fixed => 1,
+        JointType::Fixed | JointType::Free => 1,
     }
 }
 
@@ -210,6 +211,11 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         };
         (topo, noise)
     };
+    if free::any(topo) {
+        return free::solve(capture, topo, &noise, &choices, opts, |part, part_opts| {
+            solve_valid(capture, part, part_opts)
+        });
+    }
 
     // A joint's relative displacements over the frames `pick` keeps of those where both its
     // segments are measured: the child's pose in the parent's frame.
@@ -284,6 +290,7 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
                 )
             }
             JointType::Fixed => joint::fit_fixed(samples),
+            JointType::Free => unreachable!("a topology with free joints is solved part by part"),
         };
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
@@ -420,6 +427,7 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
                 frames::JointMotion::Rotations(r) => std::mem::take(r),
                 _ => Vec::new(),
             },
+            relative_translations: Vec::new(),
             type_choice: choices[j],
             hinge_angles: match &mut motion.joints[j] {
                 frames::JointMotion::Angles { angles, .. } => std::mem::take(angles),
@@ -485,6 +493,9 @@ fn check_finite(sk: &Skeleton, path: &std::path::Path) -> Result<()> {
         if let Some(f) = j.hinge_angles.iter().position(|a| !a.is_finite()) {
             return Err(bad(at().with_frame(f), "angle"));
         }
+        if let Some(f) = j.relative_translations.iter().position(|t| !t.iter().all(|v| v.is_finite())) {
+            return Err(bad(at().with_frame(f), "translation"));
+        }
     }
     for (s, fit) in sk.segment_fit.iter().enumerate() {
         if !(fit.position_rms_m.is_finite() && fit.orientation_rms_deg.is_finite()) {
@@ -533,7 +544,7 @@ fn diagnostics(topo: &Topology, geom: &[JointGeometry], meas: &[Track], motion: 
             });
             let residual = Diagnostics::peaks(residual, nf);
             let off_axis = match &g.kind {
-                JointKind::Spherical | JointKind::Fixed { .. } => Vec::new(),
+                JointKind::Spherical | JointKind::Fixed { .. } | JointKind::Free => Vec::new(),
                 JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                     let off = pairs.map(|pc| {
                         pc.map(|(p, c)| {
@@ -577,7 +588,7 @@ fn first_state(topo: &Topology, geom: &[JointGeometry], meas: &[Track]) -> Frame
             })
             .unwrap_or_else(UnitQuaternion::identity);
         match &geom[j].kind {
-            JointKind::Spherical => st.rotations.push(rel),
+            JointKind::Spherical | JointKind::Free => st.rotations.push(rel),
             JointKind::Fixed { rotation } => st.rotations.push(*rotation),
             JointKind::Revolute { axis_in_parent, zero_rotation, .. } => {
                 let a = joint::twist_about(&(rel * zero_rotation.inverse()), axis_in_parent);

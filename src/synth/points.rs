@@ -865,8 +865,8 @@ fn functional_point(
             let c = on_axis + axis * axis.dot(&(prev - on_axis));
             c.iter().all(|v| v.is_finite()).then_some(c)
         }
-        // A fixed joint does not move: its points fix no centre.
-        JointType::Fixed => None,
+        // A fixed joint does not move: its points fix no centre. A free joint has none.
+        JointType::Fixed | JointType::Free => None,
     }
 }
 

@@ -78,6 +78,7 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
             center_in_child: fit.v,
             residual_rms_m: fit.residual_rms_m,
             relative_rotations: Vec::new(),
+            relative_translations: Vec::new(),
             hinge_angles: Vec::new(),
             type_choice: choices[j],
         });

@@ -166,7 +166,7 @@ pub(crate) fn refine_points(
                     b.fixed_rows_mut::<6>(0).copy_from(&rhs);
                     kkt.lu().solve(&b).map(|x| x.fixed_rows::<6>(0).into_owned())
                 }
-                JointKind::Fixed { .. } => None,
+                JointKind::Fixed { .. } | JointKind::Free => None,
             };
             let Some(delta) = delta else { continue };
             if !delta.iter().all(|x| x.is_finite()) {

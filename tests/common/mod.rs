@@ -74,8 +74,8 @@ pub fn baselines(g: &Generated, topo: &Topology) -> (f64, f64, f64) {
                 a.push(baseline::axis_angle(&dir, axis_in_parent));
                 l.push(baseline::line_distance(&truth.center_in_parent, &on, &dir));
             }
-            // A fixed joint has no baseline to compare with.
-            JointKind::Fixed { .. } => {}
+            // A fixed or free joint has no baseline to compare with.
+            JointKind::Fixed { .. } | JointKind::Free => {}
         }
     }
     (rms(&c), rms(&a), rms(&l))
@@ -88,4 +88,39 @@ pub fn rms(v: &[f64]) -> f64 {
 /// The options of the standard noisy capture: 300 frames, 1 mm / 0.5°.
 pub fn noisy(seed: u64) -> GenerateOptions {
     GenerateOptions { seed, noise_mm: 1.0, noise_deg: 0.5, ..Default::default() }
+}
+
+/// Per joint of the input BVH whose name the output BVH also has (names made safe as
+/// kinsynth makes them), the RMS over the frames of the distance between the two files' world
+/// positions of that joint, in metres: `input_unit_m` and `output_unit_m` are each file's
+/// metres per unit. Sorted by name.
+pub fn bvh_motion_errors(input: &Path, input_unit_m: f64, output: &Path, output_unit_m: f64) -> Vec<(String, f64)> {
+    use kinsynth::input::bvh::{read, sanitized_names};
+    let (a, b) = (read(input).unwrap(), read(output).unwrap());
+    assert_eq!(a.frames, b.frames, "frame counts");
+    let safe = sanitized_names(&a.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>());
+    let pairs: Vec<(usize, usize)> = safe
+        .iter()
+        .enumerate()
+        .filter_map(|(i, n)| b.joints.iter().position(|j| j.name == *n).map(|k| (i, k)))
+        .collect();
+    let mut sums = vec![0.0; pairs.len()];
+    for f in 0..a.frames {
+        let (wa, wb) = (a.world(f), b.world(f));
+        for (s, &(i, k)) in sums.iter_mut().zip(&pairs) {
+            let d = wa[i].translation.vector * input_unit_m - wb[k].translation.vector * output_unit_m;
+            *s += d.norm_squared();
+        }
+    }
+    let mut out: Vec<(String, f64)> =
+        pairs.iter().zip(sums).map(|(&(i, _), s)| (safe[i].clone(), (s / a.frames as f64).sqrt())).collect();
+    out.sort_by(|x, y| x.0.cmp(&y.0));
+    out
+}
+
+/// The median of `errors`' figures.
+pub fn median_error(errors: &[(String, f64)]) -> f64 {
+    let mut v: Vec<f64> = errors.iter().map(|e| e.1).collect();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }

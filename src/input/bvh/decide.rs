@@ -426,13 +426,18 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
                     names[root]
                 ));
             }
-            let sliding: Vec<&str> =
-                characters.iter().filter(|(j, _)| translates(bvh, *j)).map(|(j, _)| names[*j].as_str()).collect();
-            if characters.len() >= 2 && !sliding.is_empty() {
+            let sliding: Vec<&str> = t
+                .joints
+                .iter()
+                .filter(|j| j.kind == JointType::Free)
+                .filter_map(|j| safe.iter().position(|n| *n == t.segments[j.child]).map(|k| names[k].as_str()))
+                .collect();
+            if !sliding.is_empty() {
                 notes.push(format!(
-                    "warning: {} {} against the joint above, but kinsynth's joints only turn: the joint into each is fitted as a turning one, and its character's joints follow the file's only as closely as the fit says",
+                    "{} {} against the joint above: the joint into {} is free (three rotations and three translations)",
                     quoted(&sliding),
-                    if sliding.len() == 1 { "translates" } else { "translate" }
+                    if sliding.len() == 1 { "translates" } else { "translate" },
+                    if sliding.len() == 1 { "it" } else { "each" }
                 ));
             }
             (t, joints)
@@ -520,7 +525,11 @@ fn own_topology(path: &Path, bvh: &Bvh, names: &[String], scale: f64) -> Result<
         .enumerate()
         .filter(|(i, _)| *i != root && inside(*i))
         .filter_map(|(i, j)| {
-            j.parent.map(|p| (names[i].clone(), JointType::Spherical, names[p].clone(), names[i].clone()))
+            // A joint whose position channels move slides against its parent: a character's
+            // hips under a shared root, a prop. The others only turn (their types come from
+            // the motion).
+            let kind = if translates(bvh, i) { JointType::Free } else { JointType::Spherical };
+            j.parent.map(|p| (names[i].clone(), kind, names[p].clone(), names[i].clone()))
         })
         .collect();
     let has_children: Vec<bool> = {

@@ -1,0 +1,371 @@
+//! Free joints (six degrees of freedom: a character's hips sliding under a shared root, a prop
+//! handed over). A free joint constrains nothing: its child's pose in its parent is free in
+//! every frame. The noise-weighted least squares over the whole tree then falls apart into
+//! independent fits, one per part of the tree between free joints, each with a root of its
+//! own (the root segment, or a free joint's child) whose six degrees of freedom are that free
+//! joint's. Each part is solved as a skeleton of its own, its glitches and gaps handled as in
+//! any solve; a free joint's pose per frame is its child part's root pose in its parent's
+//! solved pose. Where nothing of a part is measured in a frame that others solve, the free
+//! joint's pose there is interpolated from the nearest frames that saw it (its joints within
+//! held from the nearest one).
+
+use super::noise::Noise;
+use super::{SolveOptions, frame_ranges, plural};
+use crate::capture::{Capture, Poses};
+use crate::error::{Error, Location, Result};
+use crate::frame_set::FrameSet;
+use crate::skeleton::WarningKind;
+use crate::skeleton::{Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, TypeChoice, Warning};
+use crate::topology::{JointType, Topology};
+use nalgebra::{Isometry3, Translation3};
+use std::collections::HashMap;
+
+/// Whether `topo` has a free joint.
+pub fn any(topo: &Topology) -> bool {
+    topo.joints.iter().any(|j| j.kind == JointType::Free)
+}
+
+/// One part of the tree between free joints.
+struct Part {
+    /// Its root segment (topology index).
+    root: usize,
+    /// The free joint into it (`None` for the part holding the root).
+    joint: Option<usize>,
+    /// Its segments, in topology order.
+    segments: Vec<usize>,
+}
+
+/// The parts of `topo`, parents before children (the root's part first).
+fn parts(topo: &Topology) -> Vec<Part> {
+    let ns = topo.segments.len();
+    let mut part_of = vec![0usize; ns];
+    let mut parts = vec![Part { root: 0, joint: None, segments: vec![0] }];
+    for s in 1..ns {
+        let j = topo.parent_joint[s].expect("a segment other than the root has a parent joint");
+        let p = if topo.joints[j].kind == JointType::Free {
+            parts.push(Part { root: s, joint: Some(j), segments: Vec::new() });
+            parts.len() - 1
+        } else {
+            part_of[topo.joints[j].parent]
+        };
+        part_of[s] = p;
+        parts[p].segments.push(s);
+    }
+    parts
+}
+
+/// A part solved: its root's world pose per frame (`None` where it could not be solved) and,
+/// where it has joints, its skeleton.
+struct Solved {
+    root: Vec<Option<Isometry3<f64>>>,
+    skeleton: Option<Skeleton>,
+}
+
+/// Fills the `None` frames of `poses` from the nearest frames on either side (linear in
+/// position, spherical-linear in rotation), holding the nearest at the ends. Gives the frames
+/// filled, or `None` when no frame has a pose.
+fn interpolate(poses: &mut [Option<Isometry3<f64>>]) -> Option<Vec<usize>> {
+    let known: Vec<usize> = (0..poses.len()).filter(|&f| poses[f].is_some()).collect();
+    let (&first, &last) = (known.first()?, known.last()?);
+    let mut filled = Vec::new();
+    let mut k = 0;
+    for f in 0..poses.len() {
+        if poses[f].is_some() {
+            continue;
+        }
+        while k + 1 < known.len() && known[k + 1] < f {
+            k += 1;
+        }
+        let (a, b) = if f < first {
+            (first, first)
+        } else if f > last {
+            (last, last)
+        } else {
+            (known[k], known[k + 1])
+        };
+        let (pa, pb) = (poses[a].expect("known"), poses[b].expect("known"));
+        let t = if b > a { (f - a) as f64 / (b - a) as f64 } else { 0.0 };
+        let rotation = pa.rotation.try_slerp(&pb.rotation, t, 1e-9).unwrap_or(pa.rotation);
+        let translation = pa.translation.vector.lerp(&pb.translation.vector, t);
+        poses[f] = Some(Isometry3::from_parts(Translation3::from(translation), rotation));
+        filled.push(f);
+    }
+    Some(filled)
+}
+
+/// Frame `f` takes each of `joint`'s per-frame values from the nearest frame of `solved` (the
+/// earlier one on a tie).
+fn hold_nearest(joint: &mut SolvedJoint, solved: &[usize], f: usize) {
+    let k = solved.partition_point(|&g| g < f);
+    let near = match (k.checked_sub(1).map(|i| solved[i]), solved.get(k)) {
+        (Some(a), Some(&b)) => {
+            if f - a <= b - f {
+                a
+            } else {
+                b
+            }
+        }
+        (Some(a), None) => a,
+        (None, Some(&b)) => b,
+        (None, None) => return,
+    };
+    if let Some(&q) = joint.relative_rotations.get(near) {
+        joint.relative_rotations[f] = q;
+    }
+    if let Some(&a) = joint.hinge_angles.get(near) {
+        joint.hinge_angles[f] = a;
+    }
+}
+
+/// Solves `topo`, which has free joints, part by part: each part with more than one segment
+/// by `solve_part` (with the options of `opts` for that part), a part of one segment by its
+/// measured poses. `noise` and `choices` are per segment and per joint of `topo`.
+pub(super) fn solve(
+    capture: &Capture,
+    topo: &Topology,
+    noise: &[Noise],
+    choices: &[Option<TypeChoice>],
+    opts: &SolveOptions,
+    solve_part: impl Fn(&Topology, &SolveOptions) -> Result<Skeleton>,
+) -> Result<Skeleton> {
+    let nf = capture.frame_count;
+    let ns = topo.segments.len();
+    let path = &capture.source;
+    let tracks: Vec<&Poses> = topo
+        .segments
+        .iter()
+        .map(|n| capture.segment(n).map(|t| &t.poses))
+        .collect::<Option<_>>()
+        .ok_or_else(|| Error::input(path, Location::default(), "a segment of the topology is missing"))?;
+    let parts = parts(topo);
+    let segment_index: HashMap<&str, usize> = topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
+
+    let mut solved: Vec<Solved> = Vec::with_capacity(parts.len());
+    for (k, part) in parts.iter().enumerate() {
+        if part.segments.len() == 1 {
+            let root = tracks[part.root].iter().map(|p| p.copied()).collect();
+            solved.push(Solved { root, skeleton: None });
+            continue;
+        }
+        let mut inside = vec![false; ns];
+        for &s in &part.segments {
+            inside[s] = true;
+        }
+        let sub = topo.part(part.root, &inside)?;
+        let part_opts = SolveOptions {
+            synthesize_types: false,
+            noise: Some(sub.segments.iter().map(|n| noise[segment_index[n.as_str()]]).collect()),
+            known_points: opts.known_points.as_ref().map(|known| {
+                sub.joints.iter().map(|j| known.get(joint_index[j.name.as_str()]).copied().flatten()).collect()
+            }),
+            // One progress count: the part that holds the root tells it.
+            progress: if k == 0 { opts.progress.clone() } else { None },
+            ..opts.clone()
+        };
+        let sk = solve_part(&sub, &part_opts)?;
+        solved.push(Solved { root: sk.root_poses.clone(), skeleton: Some(sk) });
+    }
+
+    let frame_solved: Vec<bool> = (0..nf).map(|f| solved.iter().any(|p| p.root[f].is_some())).collect();
+    let mut warnings: Vec<Warning> = Vec::new();
+    // Per free joint: the child's pose in the parent's frame, every frame.
+    let mut relative: HashMap<usize, Vec<Isometry3<f64>>> = HashMap::new();
+    // Per segment, its world pose in every frame once its part is placed.
+    let mut world: Vec<Vec<Isometry3<f64>>> = vec![Vec::new(); ns];
+    for (k, part) in parts.iter().enumerate() {
+        let root_name = &topo.segments[part.root];
+        // The frames of the part's own solve, before any was filled.
+        let own: Vec<usize> = (0..nf).filter(|&f| solved[k].root[f].is_some()).collect();
+        let filled = match part.joint {
+            None => {
+                let mut root = solved[k].root.clone();
+                let filled = interpolate(&mut root).ok_or_else(|| never_measured(path, root_name, None))?;
+                solved[k].root = root;
+                filled
+            }
+            Some(j) => {
+                let parent = topo.joints[j].parent;
+                let mut rel: Vec<Option<Isometry3<f64>>> =
+                    (0..nf).map(|f| solved[k].root[f].map(|r| world[parent][f].inverse() * r)).collect();
+                let filled =
+                    interpolate(&mut rel).ok_or_else(|| never_measured(path, root_name, Some(&topo.joints[j].name)))?;
+                let rel: Vec<Isometry3<f64>> = rel.into_iter().map(|r| r.expect("filled")).collect();
+                solved[k].root = (0..nf).map(|f| Some(world[parent][f] * rel[f])).collect();
+                relative.insert(j, rel);
+                filled
+            }
+        };
+        let filled: Vec<usize> = filled.into_iter().filter(|&f| frame_solved[f]).collect();
+        let Solved { root, skeleton } = &mut solved[k];
+        if let Some(sk) = skeleton {
+            // Its joints where it was not solved: held from the nearest frame it was.
+            for joint in &mut sk.joints {
+                for &f in &filled {
+                    hold_nearest(joint, &own, f);
+                }
+            }
+            // Its own "could not be solved" is about the part, told below.
+            sk.warnings.retain(|w| w.kind != WarningKind::Unsolved);
+            warnings.append(&mut sk.warnings);
+            sk.root_poses = root.clone();
+            let part_segment: Vec<usize> = sk.topology.segments.iter().map(|n| segment_index[n.as_str()]).collect();
+            for &full in &part_segment {
+                world[full] = Vec::with_capacity(nf);
+            }
+            for f in 0..nf {
+                let poses = sk.segment_poses(f).expect("every frame has a root pose");
+                for (s, &full) in part_segment.iter().enumerate() {
+                    world[full].push(poses[s]);
+                }
+            }
+        } else {
+            world[part.root] = root.iter().map(|r| r.expect("filled")).collect();
+        }
+        if !filled.is_empty() {
+            let (subject, what) = match part.joint {
+                Some(j) => (topo.joints[j].name.as_str(), format!("nothing at or beyond {root_name}")),
+                None => (root_name.as_str(), format!("nothing from {root_name} to the free joints")),
+            };
+            warnings.push(Warning::new(
+                WarningKind::Gaps,
+                subject,
+                plural(filled.len(), "frame"),
+                format!(
+                    "{subject}: {what} was measured in {} ({}); its pose there is interpolated",
+                    plural(filled.len(), "frame"),
+                    frame_ranges(&filled, 6)
+                ),
+            ));
+        }
+    }
+    let unsolved: Vec<usize> = (0..nf).filter(|&f| !frame_solved[f]).collect();
+    if !unsolved.is_empty() {
+        let verb = if unsolved.len() == 1 { "was" } else { "were" };
+        warnings.push(Warning::new(
+            WarningKind::Unsolved,
+            "",
+            plural(unsolved.len(), "frame"),
+            format!(
+                "{} could not be solved: no segment {verb} measured ({})",
+                plural(unsolved.len(), "frame"),
+                frame_ranges(&unsolved, 6)
+            ),
+        ));
+    }
+
+    // The skeleton of the whole tree: each joint from its part, the free ones from `relative`.
+    let mut part_joint: HashMap<&str, &SolvedJoint> = HashMap::new();
+    let mut segment_fit = vec![SegmentFit::default(); ns];
+    for (part, sol) in parts.iter().zip(&solved) {
+        match &sol.skeleton {
+            Some(sk) => {
+                for j in &sk.joints {
+                    part_joint.insert(j.name.as_str(), j);
+                }
+                for (s, fit) in sk.segment_fit.iter().enumerate() {
+                    segment_fit[segment_index[sk.topology.segments[s].as_str()]] = fit.clone();
+                }
+            }
+            None => {
+                // A lone segment's model is its measurement.
+                let samples = tracks[part.root].iter().filter(|p| p.is_some()).count();
+                segment_fit[part.root] = SegmentFit { samples, ..SegmentFit::default() };
+            }
+        }
+    }
+    let chains = topo.chain_names();
+    let reference = opts.reference_frame;
+    let mut joints = Vec::with_capacity(topo.joints.len());
+    for (j, tj) in topo.joints.iter().enumerate() {
+        let joint = match relative.remove(&j) {
+            Some(rel) => SolvedJoint {
+                name: tj.name.clone(),
+                parent: tj.parent,
+                child: tj.child,
+                chain: String::new(),
+                kind: JointKind::Free,
+                center_in_parent: rel[reference].translation.vector,
+                center_in_child: nalgebra::Vector3::zeros(),
+                residual_rms_m: 0.0,
+                relative_rotations: rel.iter().map(|p| p.rotation).collect(),
+                relative_translations: rel.iter().map(|p| p.translation.vector).collect(),
+                hinge_angles: Vec::new(),
+                type_choice: None,
+            },
+            None => {
+                let mut joint = part_joint[tj.name.as_str()].clone();
+                joint.parent = tj.parent;
+                joint.child = tj.child;
+                joint.type_choice = choices[j];
+                joint
+            }
+        };
+        joints.push(SolvedJoint { chain: chains[j].to_owned(), ..joint });
+    }
+    let diagnostics = if opts.diagnostics { diagnostics(topo, &solved, &tracks, nf) } else { Diagnostics::default() };
+    let mut root_poses = std::mem::take(&mut solved[0].root);
+    for (p, &ok) in root_poses.iter_mut().zip(&frame_solved) {
+        if !ok {
+            *p = None;
+        }
+    }
+    let skeleton = Skeleton {
+        topology: topo.clone(),
+        frame_rate: capture.frame_rate,
+        frame_count: nf,
+        reference_frame: reference,
+        joints,
+        ends: SolvedEnd::of_topology(topo),
+        root_poses,
+        segment_fit,
+        warnings,
+        notes: Vec::new(),
+        roles: Default::default(),
+        characters: Vec::new(),
+        source_names: Default::default(),
+        diagnostics,
+    };
+    super::check_finite(&skeleton, path)?;
+    Ok(skeleton)
+}
+
+/// The error for a part of the tree that no frame measured.
+fn never_measured(path: &std::path::Path, segment: &str, joint: Option<&str>) -> Error {
+    let at = match joint {
+        Some(j) => Location::joint(j),
+        None => Location::segment(segment),
+    };
+    Error::unsolvable(path, at, format!("nothing at or beyond segment {segment} is measured in any frame"))
+}
+
+/// The fit plot's figures of the whole tree from its parts': a free joint has no residual and
+/// no hinge, a lone segment no outliers.
+fn diagnostics(topo: &Topology, solved: &[Solved], tracks: &[&Poses], nf: usize) -> Diagnostics {
+    let mut d = Diagnostics {
+        frames_per_bin: Diagnostics::frames_per_bin(nf),
+        joint_residual_m: vec![Vec::new(); topo.joints.len()],
+        off_axis_deg: vec![Vec::new(); topo.joints.len()],
+        outlier: vec![FrameSet::new(nf); topo.segments.len()],
+        missing: tracks.iter().map(|t| t.iter().map(|p| p.is_none()).collect()).collect(),
+    };
+    let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
+    for sol in solved {
+        let Some(sk) = &sol.skeleton else { continue };
+        let pd = &sk.diagnostics;
+        if pd.is_empty() {
+            continue;
+        }
+        for (k, j) in sk.topology.joints.iter().enumerate() {
+            let full = joint_index[j.name.as_str()];
+            d.joint_residual_m[full] = pd.joint_residual_m[k].clone();
+            d.off_axis_deg[full] = pd.off_axis_deg.get(k).cloned().unwrap_or_default();
+        }
+        for (k, name) in sk.topology.segments.iter().enumerate() {
+            if let Some(full) = topo.segments.iter().position(|n| n == name) {
+                d.outlier[full] = pd.outlier[k].clone();
+            }
+        }
+    }
+    d
+}
