@@ -34,8 +34,8 @@ fn baselines(g: &Generated, topo: &Topology) -> (f64, f64, f64) {
                 a.push(baseline::axis_angle(&dir, &true_axis));
                 l.push(baseline::line_distance(&truth.center_in_parent, &on, &dir));
             }
-            // A fixed joint has no baseline to compare with.
-            JointType::Fixed => {}
+            // A fixed or free joint has no baseline to compare with.
+            JointType::Fixed | JointType::Free => {}
         }
     }
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();

@@ -669,3 +669,57 @@ fn a_four_legged_robot_is_not_scaled_to_a_hand() {
     );
     assert!(!n.iter().any(|x| x.contains("a hand")), "{n:?}");
 }
+
+/// A prop: a ball thrown about beside an arm, a BVH joint with position channels of its own.
+/// Its joint is free, the arm's joints turn, and every joint of the output BVH follows the
+/// input's; the output gives the ball position channels and reads back with a free ball.
+#[test]
+fn a_prop_with_position_channels_is_a_free_joint() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut bvh = String::from(
+        "HIERARCHY\nROOT Body\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+         \x20 JOINT Arm\n  {\n    OFFSET 20 0 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n\
+         \x20   JOINT Forearm\n    {\n      OFFSET 30 0 0\n      CHANNELS 3 Zrotation Xrotation Yrotation\n\
+         \x20     End Site\n      {\n        OFFSET 25 0 0\n      }\n    }\n  }\n\
+         \x20 JOINT Ball\n  {\n    OFFSET 0 50 30\n    CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n\
+         \x20   End Site\n    {\n      OFFSET 0 10 0\n    }\n  }\n}\nMOTION\nFrames: 120\nFrame Time: 0.0333333\n",
+    );
+    for f in 0..120 {
+        let t = f as f64 / 30.0;
+        let (s, c) = ((1.3 * t).sin(), (0.7 * t).cos());
+        let body = [10.0 * t, 90.0 + 2.0 * s, 5.0 * c, 10.0 * s, 5.0 * c, 40.0 * t];
+        let arm = [30.0 * s, 20.0 * c, 15.0 * (2.0 * t).sin()];
+        let forearm = [60.0 + 40.0 * s, 0.0, 0.0];
+        // Thrown up and across, spinning.
+        let ball = [40.0 * s, 50.0 + 60.0 * t - 25.0 * t * t, 30.0 + 20.0 * c, 90.0 * t, 45.0 * s, 30.0 * t];
+        let row: Vec<String> =
+            body.iter().chain(&arm).chain(&forearm).chain(&ball).map(|v| format!("{v:.4}")).collect();
+        bvh.push_str(&row.join(" "));
+        bvh.push('\n');
+    }
+    std::fs::write(d.join("prop.bvh"), bvh).unwrap();
+    let r = kinsynth(d, &["solve", "prop.bvh", "--report", "p.json", "--bvh", "p_out.bvh", "--bvh-units", "cm"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("1 free)"), "{}", r.stderr);
+    let rep = report(&d.join("p.json"));
+    let t = types(&rep);
+    assert!(t.contains(&("Ball".into(), "free".into())), "{t:?}");
+    assert!(t.iter().filter(|(n, _)| n != "Ball").all(|(_, k)| k != "free"), "{t:?}");
+    assert!(
+        notes(&rep).iter().any(|x| x.starts_with("Ball translates against the joint above: the joint into it is free")),
+        "{:?}",
+        notes(&rep)
+    );
+    let errors = common::bvh_motion_errors(&d.join("prop.bvh"), 0.01, &d.join("p_out.bvh"), 0.01);
+    assert_eq!(errors.len(), 4, "{errors:?}");
+    for (name, e) in &errors {
+        assert!(*e < 1e-4, "{name}: {e} m off");
+    }
+    let out = std::fs::read_to_string(d.join("p_out.bvh")).unwrap();
+    let ball = out.lines().skip_while(|l| l.trim() != "JOINT Ball").nth(3).unwrap().trim().to_owned();
+    assert_eq!(ball, "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation");
+    let r = kinsynth(d, &["solve", "p_out.bvh", "--report", "again.json", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(types(&report(&d.join("again.json"))).contains(&("Ball".into(), "free".into())));
+}

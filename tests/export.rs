@@ -418,6 +418,16 @@ fn a_topology_file_with_free_joints() {
         let rms_mm: f64 = l.split_whitespace().last().unwrap().parse().unwrap();
         assert!(l.contains(" free ") && rms_mm < 2.0, "{l}");
     }
+    let r = kinsynth(d, &["evaluate", "--truth", "truth.json", "--report", "report.json", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let e: Value = serde_json::from_str(&r.stdout).unwrap();
+    for j in e["joints"].as_array().unwrap() {
+        let rot = j.get("rotation_rms_rad").and_then(Value::as_f64);
+        match j["type"].as_str().unwrap() {
+            "free" => assert!(rot.is_some_and(|r| r < 1e-3), "{j}"),
+            _ => assert!(rot.is_none(), "{j}"),
+        }
+    }
     // The output BVH reads back in kinsynth with the free joints sliding as in the report.
     let r = kinsynth(d, &["solve", "f.bvh", "--report", "again.json", "--quiet"]);
     assert_eq!(r.code, 0, "{}", r.stderr);

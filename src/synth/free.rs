@@ -369,3 +369,72 @@ fn diagnostics(topo: &Topology, solved: &[Solved], tracks: &[&Poses], nf: usize)
     }
     d
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::{GenerateOptions, generate};
+    use crate::synth::solve;
+
+    fn topology() -> Topology {
+        let joints = [
+            ("j1", JointType::Spherical, "base", "a"),
+            ("j2", JointType::Revolute, "a", "b"),
+            ("ball", JointType::Free, "a", "ball_body"),
+            ("prop", JointType::Free, "base", "stick"),
+            ("tip", JointType::Spherical, "stick", "tip_part"),
+        ];
+        let joints = joints.iter().map(|&(n, k, p, c)| (n.into(), k, p.into(), c.into())).collect();
+        Topology::from_parts("test", "base", joints, Vec::new(), std::path::Path::new("test")).unwrap()
+    }
+
+    /// The parts: the root's (base, a, b), the prop's (stick, tip_part) and the lone ball.
+    #[test]
+    fn the_tree_falls_into_parts_at_free_joints() {
+        let topo = topology();
+        let names = |p: &Part| p.segments.iter().map(|&s| topo.segments[s].as_str()).collect::<Vec<_>>();
+        let parts = parts(&topo);
+        assert_eq!(parts.len(), 3);
+        let mut got: Vec<Vec<&str>> = parts.iter().map(names).collect();
+        got.sort();
+        assert_eq!(got, [vec!["ball_body"], vec!["base", "a", "b"], vec!["stick", "tip_part"]]);
+        assert!(parts[0].joint.is_none() && parts[0].root == 0);
+        for p in &parts[1..] {
+            assert_eq!(topo.joints[p.joint.unwrap()].child, p.root);
+        }
+    }
+
+    /// Exact poses: every segment's solved pose is the measured one, free joints and all; where
+    /// the ball and the prop are not measured their free joints are interpolated, with a
+    /// warning, and the rest of the skeleton is untouched.
+    #[test]
+    fn free_joints_follow_exact_poses_and_bridge_their_gaps() {
+        let topo = topology();
+        let mut g = generate(&topo, &GenerateOptions { frames: 200, ..Default::default() });
+        let seg = |n: &str| topo.segments.iter().position(|s| s == n).unwrap();
+        for f in 100..110 {
+            for s in ["ball_body", "stick", "tip_part"] {
+                g.capture.segments[seg(s)].poses.set(f, None);
+            }
+        }
+        let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
+        for f in 0..200 {
+            let (got, want) = (sk.segment_poses(f).unwrap(), g.truth.segment_poses(f).unwrap());
+            for s in 0..topo.segments.len() {
+                let d = (got[s].translation.vector - want[s].translation.vector).norm();
+                let gap = (100..110).contains(&f) && [seg("ball_body"), seg("stick"), seg("tip_part")].contains(&s);
+                // Interpolated across ten frames of a smooth slide: centimetres at most.
+                let bound = if gap { 0.05 } else { 1e-6 };
+                assert!(d < bound, "frame {f}, {}: {d} m off", topo.segments[s]);
+            }
+        }
+        for joint in ["ball", "prop"] {
+            let want = format!("{joint}: nothing at or beyond");
+            let w =
+                sk.warnings.iter().find(|w| w.text.starts_with(&want)).unwrap_or_else(|| panic!("{:?}", sk.warnings));
+            assert!(w.text.ends_with("was measured in 10 frames (100–109); its pose there is interpolated"), "{w}");
+        }
+        assert_eq!(sk.joints.iter().filter(|j| j.kind == JointKind::Free).count(), 2);
+        assert_eq!(sk.root_poses.iter().filter(|p| p.is_some()).count(), 200);
+    }
+}

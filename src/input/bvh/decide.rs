@@ -525,10 +525,10 @@ fn own_topology(path: &Path, bvh: &Bvh, names: &[String], scale: f64) -> Result<
         .enumerate()
         .filter(|(i, _)| *i != root && inside(*i))
         .filter_map(|(i, j)| {
-            // A joint whose position channels move slides against its parent: a character's
+            // A joint whose position channels move it slides against its parent: a character's
             // hips under a shared root, a prop. The others only turn (their types come from
             // the motion).
-            let kind = if translates(bvh, i) { JointType::Free } else { JointType::Spherical };
+            let kind = if slides(bvh, i, scale) { JointType::Free } else { JointType::Spherical };
             j.parent.map(|p| (names[i].clone(), kind, names[p].clone(), names[i].clone()))
         })
         .collect();
@@ -589,13 +589,38 @@ pub fn moving_root(bvh: &Bvh) -> usize {
     }
 }
 
-/// Whether joint `j`'s position channels change over the frames (it slides against its parent).
-fn translates(bvh: &Bvh, j: usize) -> bool {
+/// A joint whose position in its parent (from its position channels) strays further than this
+/// from its mean (metres) slides against the parent: a turning joint could not follow it
+/// within the millimetre the output's joints keep to. Less is an exporter's rounding (Blender
+/// writes position channels for every joint, 1e-5 units apart) or a twitch a turning joint
+/// follows closely enough.
+pub const FREE_SLIDE_M: f64 = 1e-3;
+
+/// Whether joint `j`, at `scale` metres per unit, slides against its parent: its position
+/// channels move it more than [`FREE_SLIDE_M`] from its mean position in some frame.
+fn slides(bvh: &Bvh, j: usize, scale: f64) -> bool {
     let joint = &bvh.joints[j];
-    joint.channels.iter().enumerate().any(|(c, ch)| {
-        let at = |f: usize| bvh.motion[f * bvh.channels + joint.first_channel + c];
-        matches!(ch, super::Channel::Position(_)) && (0..bvh.frames).any(|f| at(f) != at(0))
-    })
+    let axes: Vec<(usize, usize)> = joint
+        .channels
+        .iter()
+        .enumerate()
+        .filter_map(|(c, ch)| match ch {
+            super::Channel::Position(a) => Some((c, *a)),
+            super::Channel::Rotation(_) => None,
+        })
+        .collect();
+    if axes.is_empty() || bvh.frames == 0 {
+        return false;
+    }
+    let position = |f: usize| {
+        let mut p = Vector3::zeros();
+        for &(c, a) in &axes {
+            p[a] = bvh.motion[f * bvh.channels + joint.first_channel + c];
+        }
+        p
+    };
+    let mean = (0..bvh.frames).map(position).sum::<Vector3<f64>>() / bvh.frames as f64;
+    (0..bvh.frames).any(|f| (position(f) - mean).norm() * scale > FREE_SLIDE_M)
 }
 
 /// The name of a single-joint file's End Site segment.
