@@ -1,6 +1,7 @@
 """kinsynth's files in a real Blender (the bpy wheel, headless): where every joint lands in
 every frame, against the report, after Blender's own glTF and BVH importers; and the add-on."""
 
+import json
 import math
 import os
 import subprocess
@@ -166,3 +167,47 @@ print("ARMATURES", len(arms), arms[0]["kinsynth_frame_count"] if arms else None)
     assert done.returncode == 0, done.stderr[-2000:]
     frames = load_report(capture / "report.json")["frame_count"]
     assert f"ARMATURES 1 {frames}" in done.stdout, done.stdout[-2000:] + done.stderr[-2000:]
+
+
+# Free joints: a prop of two segments on the root, a lone ball on a moving segment.
+FREE_TOPOLOGY = {"root": "base", "joints": [
+    {"name": "j1", "type": "spherical", "parent": "base", "child": "a"},
+    {"name": "j2", "type": "revolute", "parent": "a", "child": "b"},
+    {"name": "prop", "type": "free", "parent": "base", "child": "stick"},
+    {"name": "tip", "type": "spherical", "parent": "stick", "child": "tip_part"},
+    {"name": "ball", "type": "free", "parent": "a", "child": "ball_body"}]}
+
+
+@pytest.fixture(scope="session")
+def free_capture(tmp_path_factory):
+    d = tmp_path_factory.mktemp("free")
+    (d / "free.json").write_text(json.dumps(FREE_TOPOLOGY), encoding="utf-8")
+    run("generate", "--topology", "free.json", "--out", "poses.json", "--frames", "120", "--seed", "2",
+        "--noise-mm", "0.5", cwd=d)
+    run("solve", "poses.json", "--topology", "free.json", "--report", "report.json", "--glb", "f.glb",
+        "--bvh", "f.bvh", "--quiet", cwd=d)
+    return d
+
+
+@pytest.mark.parametrize("name", ["f.glb", "f.bvh"])
+def test_free_joints_slide_in_blender(free_capture, name):
+    report = load_report(free_capture / "report.json")
+    path = str(free_capture / name)
+    bpy.context.scene.render.fps = round(report["frame_rate"])
+    if name.endswith(".glb"):
+        assert "FINISHED" in bpy.ops.import_scene.gltf(filepath=path, bone_heuristic="BLENDER")
+        first = 0
+    else:
+        assert "FINISHED" in bpy.ops.import_anim.bvh(filepath=path, frame_start=1, use_fps_scale=False)
+        first = 1
+    arm = armature()
+    frames = range(report["frame_count"])
+    err = worst_head_error(arm, report, frames, first_frame=first)
+    assert err <= TOLERANCE_M, f"{name}: bone heads off the report by up to {err * 1e3:.4f} mm"
+    # The free joints' bones slide against their parents' (a turning joint keeps its distance).
+    for joint, parent in (("prop", "base"), ("ball", "j1")):
+        gaps = []
+        for f in frames:
+            bpy.context.scene.frame_set(first + f)
+            gaps.append((arm.pose.bones[joint].head - arm.pose.bones[parent].head).length)
+        assert max(gaps) - min(gaps) > 0.05, f"{name}: {joint} slides {max(gaps) - min(gaps):.3f} m at most"
