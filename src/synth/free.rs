@@ -55,10 +55,11 @@ fn parts(topo: &Topology) -> Vec<Part> {
 }
 
 /// A part solved: its root's world pose per frame (`None` where it could not be solved) and,
-/// where it has joints, its skeleton.
+/// where it has joints, its skeleton; a lone segment's samples left out as glitches.
 struct Solved {
     root: Vec<Option<Isometry3<f64>>>,
     skeleton: Option<Skeleton>,
+    glitches: Vec<usize>,
 }
 
 /// Fills the `None` frames of `poses` from the nearest frames on either side (linear in
@@ -144,8 +145,13 @@ pub(super) fn solve(
     let mut solved: Vec<Solved> = Vec::with_capacity(parts.len());
     for (k, part) in parts.iter().enumerate() {
         if part.segments.len() == 1 {
-            let root = tracks[part.root].iter().map(|p| p.copied()).collect();
-            solved.push(Solved { root, skeleton: None });
+            // No joint checks a lone segment: a sample that jumps away from both its
+            // neighbours in time is a glitch, left out and bridged like a gap.
+            let track = tracks[part.root].track();
+            let jumps = super::noise::jumps(track, &vec![true; nf]);
+            let glitches: Vec<usize> = (0..nf).filter(|&f| jumps[f]).collect();
+            let root = (0..nf).map(|f| if jumps[f] { None } else { track.get(f).copied() }).collect();
+            solved.push(Solved { root, skeleton: None, glitches });
             continue;
         }
         let mut inside = vec![false; ns];
@@ -164,7 +170,7 @@ pub(super) fn solve(
             ..opts.clone()
         };
         let sk = solve_part(&sub, &part_opts)?;
-        solved.push(Solved { root: sk.root_poses.clone(), skeleton: Some(sk) });
+        solved.push(Solved { root: sk.root_poses.clone(), skeleton: Some(sk), glitches: Vec::new() });
     }
 
     let frame_solved: Vec<bool> = (0..nf).map(|f| solved.iter().any(|p| p.root[f].is_some())).collect();
@@ -196,8 +202,12 @@ pub(super) fn solve(
                 filled
             }
         };
-        let filled: Vec<usize> = filled.into_iter().filter(|&f| frame_solved[f]).collect();
-        let Solved { root, skeleton } = &mut solved[k];
+        let Solved { root, skeleton, glitches } = &mut solved[k];
+        if !glitches.is_empty() {
+            warnings.push(super::outlier_warning(root_name, glitches));
+        }
+        let filled: Vec<usize> =
+            filled.into_iter().filter(|&f| frame_solved[f] && glitches.binary_search(&f).is_err()).collect();
         if let Some(sk) = skeleton {
             // Its joints where it was not solved: held from the nearest frame it was.
             for joint in &mut sk.joints {
@@ -268,9 +278,10 @@ pub(super) fn solve(
                 }
             }
             None => {
-                // A lone segment's model is its measurement.
-                let samples = tracks[part.root].iter().filter(|p| p.is_some()).count();
-                segment_fit[part.root] = SegmentFit { samples, ..SegmentFit::default() };
+                // A lone segment's model is its measurement, where it was not a glitch.
+                let outliers = sol.glitches.len();
+                let samples = tracks[part.root].iter().filter(|p| p.is_some()).count() - outliers;
+                segment_fit[part.root] = SegmentFit { samples, outliers, ..SegmentFit::default() };
             }
         }
     }
@@ -303,7 +314,8 @@ pub(super) fn solve(
         };
         joints.push(SolvedJoint { chain: chains[j].to_owned(), ..joint });
     }
-    let diagnostics = if opts.diagnostics { diagnostics(topo, &solved, &tracks, nf) } else { Diagnostics::default() };
+    let diagnostics =
+        if opts.diagnostics { diagnostics(topo, &parts, &solved, &tracks, nf) } else { Diagnostics::default() };
     let mut root_poses = std::mem::take(&mut solved[0].root);
     for (p, &ok) in root_poses.iter_mut().zip(&frame_solved) {
         if !ok {
@@ -341,7 +353,7 @@ fn never_measured(path: &std::path::Path, segment: &str, joint: Option<&str>) ->
 
 /// The fit plot's figures of the whole tree from its parts': a free joint has no residual and
 /// no hinge, a lone segment no outliers.
-fn diagnostics(topo: &Topology, solved: &[Solved], tracks: &[&Poses], nf: usize) -> Diagnostics {
+fn diagnostics(topo: &Topology, parts: &[Part], solved: &[Solved], tracks: &[&Poses], nf: usize) -> Diagnostics {
     let mut d = Diagnostics {
         frames_per_bin: Diagnostics::frames_per_bin(nf),
         joint_residual_m: vec![Vec::new(); topo.joints.len()],
@@ -350,8 +362,14 @@ fn diagnostics(topo: &Topology, solved: &[Solved], tracks: &[&Poses], nf: usize)
         missing: tracks.iter().map(|t| t.iter().map(|p| p.is_none()).collect()).collect(),
     };
     let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
-    for sol in solved {
-        let Some(sk) = &sol.skeleton else { continue };
+    let segment_index: HashMap<&str, usize> = topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    for (part, sol) in parts.iter().zip(solved) {
+        let Some(sk) = &sol.skeleton else {
+            for &f in &sol.glitches {
+                d.outlier[part.root].set(f, true);
+            }
+            continue;
+        };
         let pd = &sk.diagnostics;
         if pd.is_empty() {
             continue;
@@ -362,9 +380,7 @@ fn diagnostics(topo: &Topology, solved: &[Solved], tracks: &[&Poses], nf: usize)
             d.off_axis_deg[full] = pd.off_axis_deg.get(k).cloned().unwrap_or_default();
         }
         for (k, name) in sk.topology.segments.iter().enumerate() {
-            if let Some(full) = topo.segments.iter().position(|n| n == name) {
-                d.outlier[full] = pd.outlier[k].clone();
-            }
+            d.outlier[segment_index[name.as_str()]] = pd.outlier[k].clone();
         }
     }
     d
@@ -406,7 +422,8 @@ mod tests {
 
     /// Exact poses: every segment's solved pose is the measured one, free joints and all; where
     /// the ball and the prop are not measured their free joints are interpolated, with a
-    /// warning, and the rest of the skeleton is untouched.
+    /// warning, and the rest of the skeleton is untouched. A glitch of the lone ball is left
+    /// out and bridged.
     #[test]
     fn free_joints_follow_exact_poses_and_bridge_their_gaps() {
         let topo = topology();
@@ -417,12 +434,19 @@ mod tests {
                 g.capture.segments[seg(s)].poses.set(f, None);
             }
         }
+        let ball = seg("ball_body");
+        let glitch = g.capture.segments[ball].poses.get_mut(50).unwrap();
+        glitch.translation.vector.x += 0.08;
         let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
+        let w = sk.warnings.iter().find(|w| w.kind == WarningKind::Outliers).unwrap();
+        assert_eq!(w.text, "ball_body: 1 sample treated as an outlier and left out (frame 50)");
+        assert_eq!(sk.segment_fit[ball].outliers, 1);
         for f in 0..200 {
             let (got, want) = (sk.segment_poses(f).unwrap(), g.truth.segment_poses(f).unwrap());
             for s in 0..topo.segments.len() {
                 let d = (got[s].translation.vector - want[s].translation.vector).norm();
-                let gap = (100..110).contains(&f) && [seg("ball_body"), seg("stick"), seg("tip_part")].contains(&s);
+                let gap = ((100..110).contains(&f) && [ball, seg("stick"), seg("tip_part")].contains(&s))
+                    || (f == 50 && s == ball);
                 // Interpolated across ten frames of a smooth slide: centimetres at most.
                 let bound = if gap { 0.05 } else { 1e-6 };
                 assert!(d < bound, "frame {f}, {}: {d} m off", topo.segments[s]);
