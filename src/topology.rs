@@ -366,25 +366,9 @@ impl Topology {
                 format!("the input has no two connected segments of topology {}", self.source),
             ));
         };
-        let inside = |s: usize| keep[s] && top[s] == root;
-        let specs: Vec<JointSpec> = self
-            .joints
-            .iter()
-            .filter(|j| inside(j.parent) && inside(j.child))
-            .map(|j| JointSpec {
-                name: j.name.clone(),
-                kind: j.kind,
-                parent: self.segments[j.parent].clone(),
-                child: self.segments[j.child].clone(),
-                chain: j.chain.clone(),
-            })
-            .collect();
-        let ends: Vec<(String, Vector3<f64>)> = (0..ns)
-            .filter(|&s| inside(s) && self.child_joints[s].is_empty())
-            .map(|s| (self.segments[s].clone(), self.end_points[s]))
-            .collect();
-        let cut = Self::build(self.source.clone(), &self.segments[root], specs, ends, path)?;
-        let left_out: Vec<&str> = (0..ns).filter(|&s| !inside(s)).map(|s| self.segments[s].as_str()).collect();
+        let inside: Vec<bool> = (0..ns).map(|s| keep[s] && top[s] == root).collect();
+        let cut = self.part(root, &inside)?;
+        let left_out: Vec<&str> = (0..ns).filter(|&s| !inside[s]).map(|s| self.segments[s].as_str()).collect();
         let note = format!(
             "topology {} cut to the {} segments the input has (root {}): without {}",
             self.source,

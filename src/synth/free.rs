@@ -142,6 +142,8 @@ pub(super) fn solve(
     let segment_index: HashMap<&str, usize> = topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
 
+    // One progress count: the largest part tells it.
+    let told = (0..parts.len()).max_by_key(|&k| (parts[k].segments.len(), std::cmp::Reverse(k))).unwrap_or(0);
     let mut solved: Vec<Solved> = Vec::with_capacity(parts.len());
     for (k, part) in parts.iter().enumerate() {
         if part.segments.len() == 1 {
@@ -165,8 +167,7 @@ pub(super) fn solve(
             known_points: opts.known_points.as_ref().map(|known| {
                 sub.joints.iter().map(|j| known.get(joint_index[j.name.as_str()]).copied().flatten()).collect()
             }),
-            // One progress count: the part that holds the root tells it.
-            progress: if k == 0 { opts.progress.clone() } else { None },
+            progress: if k == told { opts.progress.clone() } else { None },
             ..opts.clone()
         };
         let sk = solve_part(&sub, &part_opts)?;
@@ -250,19 +251,7 @@ pub(super) fn solve(
         }
     }
     let unsolved: Vec<usize> = (0..nf).filter(|&f| !frame_solved[f]).collect();
-    if !unsolved.is_empty() {
-        let verb = if unsolved.len() == 1 { "was" } else { "were" };
-        warnings.push(Warning::new(
-            WarningKind::Unsolved,
-            "",
-            plural(unsolved.len(), "frame"),
-            format!(
-                "{} could not be solved: no segment {verb} measured ({})",
-                plural(unsolved.len(), "frame"),
-                frame_ranges(&unsolved, 6)
-            ),
-        ));
-    }
+    warnings.extend(super::unsolved_warning(&unsolved));
 
     // The skeleton of the whole tree: each joint from its part, the free ones from `relative`.
     let mut part_joint: HashMap<&str, &SolvedJoint> = HashMap::new();

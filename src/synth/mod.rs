@@ -139,6 +139,23 @@ fn outlier_warning(segment: &str, frames: &[usize]) -> Warning {
     )
 }
 
+/// The warning for the frames in `unsolved` (none when it is empty).
+fn unsolved_warning(unsolved: &[usize]) -> Option<Warning> {
+    let verb = if unsolved.len() == 1 { "was" } else { "were" };
+    (!unsolved.is_empty()).then(|| {
+        Warning::new(
+            WarningKind::Unsolved,
+            "",
+            plural(unsolved.len(), "frame"),
+            format!(
+                "{} could not be solved: no segment {verb} measured ({})",
+                plural(unsolved.len(), "frame"),
+                frame_ranges(unsolved, 6)
+            ),
+        )
+    })
+}
+
 /// Solves the skeleton of `topo` from `capture`.
 pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<Skeleton> {
     capture.validate()?;
@@ -394,19 +411,7 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         ));
     }
     let unsolved: Vec<usize> = (0..nf).filter(|&f| motion.root[f].is_none()).collect();
-    if !unsolved.is_empty() {
-        let verb = if unsolved.len() == 1 { "was" } else { "were" };
-        warnings.push(Warning::new(
-            WarningKind::Unsolved,
-            "",
-            plural(unsolved.len(), "frame"),
-            format!(
-                "{} could not be solved: no segment {verb} measured ({})",
-                plural(unsolved.len(), "frame"),
-                frame_ranges(&unsolved, 6)
-            ),
-        ));
-    }
+    warnings.extend(unsolved_warning(&unsolved));
     let diagnostics = if opts.diagnostics { diagnostics(topo, &geom, &meas, &motion) } else { Diagnostics::default() };
 
     let chains = topo.chain_names();
