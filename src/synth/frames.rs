@@ -333,6 +333,8 @@ pub struct FrameSolver<'a> {
     bias: Vec<Vector6<f64>>,
     /// Per joint, `D⁻¹ (Sᵀ bias + g)` of the last step.
     y: Vec<Vector3<f64>>,
+    /// The steps still to come below which a fit has converged (see [`CONVERGED_REMAINING`]).
+    converged_remaining: f64,
 }
 
 /// The spread of the pull towards the previous frame on joints whose child is left out.
@@ -342,8 +344,13 @@ pub const PRIOR_SIGMA_RAD: f64 = 0.05;
 const CONVERGED: f64 = 1e-6;
 /// The iteration also ends when the steps still to come, judged by how fast the last ones
 /// shrank, add up to less than this (radians or metres: 10 µm, far below the noise of any
-/// capture). Started from the motion of the frames before, a frame usually needs two steps.
+/// capture), or than [`CONVERGED_NOISE_FRACTION`] of the smallest noise of any segment where
+/// that is more. Started from the motion of the frames before, a frame usually needs two steps.
 const CONVERGED_REMAINING: f64 = 1e-5;
+/// The fraction of the noise that steps still to come may add up to: a change of 1 % of the
+/// noise moves no pose measurably (poses from keypoints, with noise of millimetres and tens of
+/// milliradians, then stop a step earlier; a pose file of 1 mm noise or less keeps 10 µm).
+const CONVERGED_NOISE_FRACTION: f64 = 0.01;
 
 /// The rotation vector of `q` (its log); a series in place of `atan2` for small angles, which
 /// is where the frame fit spends its time.
@@ -368,6 +375,13 @@ pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
 pub fn unit(q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
     let q = q.quaternion();
     UnitQuaternion::new_unchecked(q * (1.0 / q.norm()))
+}
+
+/// The smallest noise of any segment, rotation (radians) or translation (metres); zero for
+/// no segments.
+fn smallest_noise(noise: &[Noise]) -> f64 {
+    let smallest = noise.iter().map(|n| n.translation_m.min(n.rotation_rad)).fold(f64::INFINITY, f64::min);
+    if smallest.is_finite() { smallest } else { 0.0 }
 }
 
 /// The rotation `exp(w)`; a series in place of `sin`/`cos` for small angles.
@@ -449,6 +463,7 @@ impl<'a> FrameSolver<'a> {
             vel: vec![Vector6::zeros(); ns],
             bias: vec![Vector6::zeros(); ns],
             y: vec![Vector3::zeros(); nj],
+            converged_remaining: CONVERGED_REMAINING.max(CONVERGED_NOISE_FRACTION * smallest_noise(noise)),
         }
     }
 
@@ -843,7 +858,7 @@ impl<'a> FrameSolver<'a> {
                 f64::INFINITY
             };
             last_change = change;
-            if change < CONVERGED || remaining < CONVERGED_REMAINING {
+            if change < CONVERGED || remaining < self.converged_remaining {
                 // A step this small cannot make things worse; take it without a new gradient,
                 // and its residuals from the linearisation it was taken from.
                 st.clone_from(&trial);
