@@ -630,27 +630,35 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         }
     }
 
-    // 3–4. Poses, parents before children.
-    let mut poses: Vec<Vec<Option<Isometry3<f64>>>> = Vec::with_capacity(ns);
-    let mut noise = Vec::with_capacity(ns);
+    // 3–4. Poses: the clusters' as fitted, then the line segments in waves of those whose
+    // parent is posed (a line's roll is held to its parent), each wave's segments side by side.
+    let mut poses: Vec<Option<Vec<Option<Isometry3<f64>>>>> = vec![None; ns];
+    let mut noise = vec![Noise::FLOOR; ns];
     for s in 0..ns {
         let o = old(s);
-        let shape = shapes[o].as_ref().expect("kept segments have a shape");
-        match shape {
-            Shape::Cluster { ids, layout } => {
-                poses.push(posed[o].take().expect("clusters are posed"));
-                let n = ids.len() as f64;
-                let sig = ids.iter().map(|&p| sigma[p]).sum::<f64>() / n * k_smooth;
-                let r = (layout.iter().map(|l| l.norm_squared()).sum::<f64>() / n).sqrt().max(0.01);
-                noise.push(Noise {
-                    translation_m: (sig / n.sqrt()).max(super::noise::MIN_TRANSLATION_M),
-                    rotation_rad: (sig / (r * n.sqrt())).max(super::noise::MIN_ROTATION_RAD),
-                });
-            }
-            Shape::Line { a, b } => {
-                let parent = sub.parent_joint[s].map(|j| sub.joints[j].parent);
-                let parent_rot: Vec<Option<UnitQuaternion<f64>>> = match parent {
-                    Some(p) => poses[p].iter().map(|x| x.map(|x| x.rotation)).collect(),
+        if let Some(Shape::Cluster { ids, layout }) = &shapes[o] {
+            poses[s] = Some(posed[o].take().expect("clusters are posed"));
+            let n = ids.len() as f64;
+            let sig = ids.iter().map(|&p| sigma[p]).sum::<f64>() / n * k_smooth;
+            let r = (layout.iter().map(|l| l.norm_squared()).sum::<f64>() / n).sqrt().max(0.01);
+            noise[s] = Noise {
+                translation_m: (sig / n.sqrt()).max(super::noise::MIN_TRANSLATION_M),
+                rotation_rad: (sig / (r * n.sqrt())).max(super::noise::MIN_ROTATION_RAD),
+            };
+        }
+    }
+    let parent_of = |s: usize| sub.parent_joint[s].map(|j| sub.joints[j].parent);
+    let mut line_notes: Vec<Option<String>> = vec![None; ns];
+    loop {
+        let wave: Vec<usize> =
+            (0..ns).filter(|&s| poses[s].is_none() && parent_of(s).is_none_or(|p| poses[p].is_some())).collect();
+        let done: Vec<(usize, Vec<Option<Isometry3<f64>>>, String, Noise)> = wave
+            .par_iter()
+            .filter_map(|&s| {
+                let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
+                let parent = parent_of(s);
+                let parent_rot: Vec<Option<UnitQuaternion<f64>>> = match parent.and_then(|p| poses[p].as_ref()) {
+                    Some(pp) => pp.iter().map(|x| x.map(|x| x.rotation)).collect(),
                     None => vec![Some(UnitQuaternion::identity()); nf],
                 };
                 let d = lines[s].as_ref().expect("a line segment");
@@ -661,18 +669,28 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
                     (None, Some(p)) => format!("roll held to {} (no hinge plane fixes it)", sub.segments[p]),
                     (None, None) => "roll held to the world (no hinge plane fixes it)".to_owned(),
                 };
-                notes.push(format!("{}: two points; {what}", sub.segments[s]));
-                poses.push(
-                    (0..nf).map(|f| Some(Isometry3::from_parts(Translation3::from(sm[*a][f]?), rot[f]?))).collect(),
-                );
+                let pose =
+                    (0..nf).map(|f| Some(Isometry3::from_parts(Translation3::from(sm[*a][f]?), rot[f]?))).collect();
                 let sig = sigma[*a].max(sigma[*b]) * k_smooth;
-                noise.push(Noise {
+                let nz = Noise {
                     translation_m: sig.max(super::noise::MIN_TRANSLATION_M),
                     rotation_rad: (sig * 2f64.sqrt() / lengths[s].max(0.01)).max(super::noise::MIN_ROTATION_RAD),
-                });
-            }
+                };
+                Some((s, pose, format!("{}: two points; {what}", sub.segments[s]), nz))
+            })
+            .collect();
+        if done.is_empty() {
+            break;
+        }
+        for (s, pose, note, nz) in done {
+            poses[s] = Some(pose);
+            line_notes[s] = Some(note);
+            noise[s] = nz;
         }
     }
+    notes.extend(line_notes.into_iter().flatten());
+    let poses: Vec<Vec<Option<Isometry3<f64>>>> =
+        poses.into_iter().map(|p| p.expect("every kept segment has a shape, so a pose")).collect();
 
     // Chain ends: the end keypoint, or the keypoint of a joint cut away below the segment.
     for c in &sub.chains {
