@@ -424,6 +424,9 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
     (out, rejected)
 }
 
+/// A line segment posed by [`to_capture`]: its index, poses, note and noise.
+type PosedLine = (usize, Vec<Option<Isometry3<f64>>>, String, Noise);
+
 /// How a segment is posed.
 enum Shape {
     /// Rigid fit of these points to `layout` (centred at its centroid).
@@ -652,7 +655,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     loop {
         let wave: Vec<usize> =
             (0..ns).filter(|&s| poses[s].is_none() && parent_of(s).is_none_or(|p| poses[p].is_some())).collect();
-        let done: Vec<(usize, Vec<Option<Isometry3<f64>>>, String, Noise)> = wave
+        let done: Vec<PosedLine> = wave
             .par_iter()
             .filter_map(|&s| {
                 let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
