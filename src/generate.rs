@@ -488,7 +488,13 @@ pub fn generate_points(topo: &Topology, opts: &GenerateOptions, kind: PointKind,
     match kind {
         PointKind::Keypoints => {
             for j in &truth.joints {
-                defs.push((j.name.clone(), j.parent, j.center_in_parent));
+                // A free joint's point moves in its parent: it is fixed only in the child.
+                let (s, p) = if j.kind == JointKind::Free {
+                    (j.child, j.center_in_child)
+                } else {
+                    (j.parent, j.center_in_parent)
+                };
+                defs.push((j.name.clone(), s, p));
             }
             for e in &truth.ends {
                 defs.push((format!("{}_end", topo.segments[e.segment]), e.segment, e.point_in_segment));

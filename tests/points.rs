@@ -354,3 +354,65 @@ fn points_that_join_no_two_segments_are_an_error() {
     assert!(msg.contains("no joint joins two segments") && msg.contains("left_shank"), "{msg}");
     assert_eq!(msg.lines().count(), 1, "{msg}");
 }
+
+/// A topology with a free joint (a stick sliding on the base) for the points path.
+fn free_topology() -> Topology {
+    use kinsynth::topology::JointType;
+    let joints = [
+        ("j1", JointType::Spherical, "base", "a"),
+        ("j2", JointType::Revolute, "a", "b"),
+        ("prop", JointType::Free, "base", "stick"),
+        ("tip", JointType::Spherical, "stick", "tip_part"),
+    ];
+    let joints = joints.iter().map(|&(n, k, p, c)| (n.into(), k, p.into(), c.into())).collect();
+    Topology::from_parts("free", "base", joints, Vec::new(), std::path::Path::new("free")).unwrap()
+}
+
+/// A free joint's keypoint is its child's origin, which slides in the parent: the generated
+/// keypoint follows the true joint point in every frame (it was written fixed in the parent,
+/// decimetres off).
+#[test]
+fn a_free_joints_generated_keypoint_follows_the_sliding_joint() {
+    let opts = GenerateOptions { frames: 120, seed: 3, ..Default::default() };
+    let g = generate_points(&free_topology(), &opts, PointKind::Keypoints, 0.0);
+    let j = g.truth.joints.iter().position(|j| j.name == "prop").unwrap();
+    let k = g.points.labels.iter().position(|l| l == "prop").unwrap();
+    let worst = (0..opts.frames)
+        .map(|f| (g.points.positions[k][f].unwrap() - g.truth.joint_positions(f).unwrap()[j].coords).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "the prop keypoint is {worst} m off the joint");
+}
+
+/// Two markers on the base, keypoints elsewhere: a free joint's keypoint poses its child only.
+/// Taken as fixed in the parent too, it was a third point of the base that slides over it,
+/// and the base's pose and everything on it went off.
+#[test]
+fn a_free_joints_keypoint_is_no_point_of_its_parent() {
+    use kinsynth::input::point_sets::PointRole;
+    let topo = free_topology();
+    let opts = GenerateOptions { frames: 240, seed: 4, planar_hinges: true, ..Default::default() };
+    let markers = generate_points(&topo, &opts, PointKind::Markers, 0.0);
+    let keypoints = generate_points(&topo, &opts, PointKind::Keypoints, 0.0);
+    let mut pts = keypoints.points.clone();
+    let mut roles: Vec<Option<PointRole>> = pts
+        .labels
+        .iter()
+        .map(|l| match l.strip_suffix("_end") {
+            Some(s) => Some(PointRole::End(s.to_owned())),
+            None => Some(PointRole::Joint(l.clone())),
+        })
+        .collect();
+    for (k, l) in markers.points.labels.iter().enumerate() {
+        if l == "base_M1" || l == "base_M2" {
+            pts.labels.push(l.clone());
+            pts.positions.push(markers.points.positions[k].clone());
+            roles.push(Some(PointRole::Marker("base".into())));
+        }
+    }
+    let pc = points::to_capture(&pts, &roles, &topo).expect("points pose the skeleton");
+    let sk = solve(&pc.capture, &pc.topology, &pc.solve_options()).expect("solvable");
+    assert!(sk.joints.iter().any(|j| j.name == "prop" && j.kind == JointKind::Free));
+    let rms = joint_rms(&sk, &keypoints.truth);
+    // Noise-free points: 0.01 mm; with the keypoint on the base too, 2.2 mm.
+    assert!(rms < 2e-4, "joint positions {rms} m RMS off the truth");
+}

@@ -473,7 +473,10 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
                     ));
                 };
                 let tj = &topo.joints[j];
-                on[tj.parent].push(p);
+                // A free joint's point is fixed in its child only: it moves in the parent.
+                if tj.kind != JointType::Free {
+                    on[tj.parent].push(p);
+                }
                 on[tj.child].push(p);
                 anchor[tj.child] = Some(p);
             }
@@ -699,7 +702,10 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     for c in &sub.chains {
         let s = c.end_segment;
         let o = old(s);
-        let below = topo.child_joints[o].iter().find_map(|&j| joint_point[j]);
+        let below = topo.child_joints[o]
+            .iter()
+            .filter(|&&j| topo.joints[j].kind != JointType::Free)
+            .find_map(|&j| joint_point[j]);
         let Some(p) = end_of[o].or(below) else { continue };
         if let Some(e) = mean_in_frame(&poses[s], &sm[p]) {
             sub.end_points[s] = e;
