@@ -444,6 +444,53 @@ fn a_topology_file_with_free_joints() {
     );
 }
 
+/// Free joints with a reference frame that no segment measured: the outputs' rest pose is
+/// the nearest solved frame's, and a free joint's node must sit at its point in that frame,
+/// not at where the joint is interpolated to in the reference frame (which left its bone a
+/// constant few millimetres off its child's origin in every frame of the glTF and the BVH).
+#[test]
+fn free_joints_with_an_unsolved_reference_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let topo = serde_json::json!({"root": "base", "joints": [
+        {"name": "j1", "type": "spherical", "parent": "base", "child": "a"},
+        {"name": "prop", "type": "free", "parent": "base", "child": "stick"},
+        {"name": "tip", "type": "spherical", "parent": "stick", "child": "tip_part"},
+        {"name": "ball", "type": "free", "parent": "a", "child": "ball_body"}]});
+    std::fs::write(d.join("free.json"), serde_json::to_vec(&topo).unwrap()).unwrap();
+    let r = kinsynth(d, &["generate", "--topology", "free.json", "--out", "poses.json", "--frames", "160"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let mut poses = report(&d.join("poses.json"));
+    for (_, track) in poses["segments"].as_object_mut().unwrap() {
+        for f in 100..105 {
+            track[f] = Value::Null;
+        }
+    }
+    std::fs::write(d.join("poses.json"), serde_json::to_vec(&poses).unwrap()).unwrap();
+    let r = kinsynth(
+        d,
+        &[
+            "solve",
+            "poses.json",
+            "--topology",
+            "free.json",
+            "--reference-frame",
+            "102",
+            "--report",
+            "report.json",
+            "--glb",
+            "f.glb",
+            "--bvh",
+            "f.bvh",
+            "--quiet",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rep = report(&d.join("report.json"));
+    check_gltf(&d.join("f.glb"), &rep);
+    check_bvh(&d.join("f.bvh"), &rep, 1.0);
+}
+
 #[test]
 fn a_failed_output_leaves_no_other_output_behind() {
     let dir = tempfile::tempdir().unwrap();

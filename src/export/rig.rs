@@ -70,10 +70,13 @@ impl<'a> Rig<'a> {
         let nf = sk.frame_count;
         let solved: Vec<usize> = (0..nf).filter(|&f| sk.root_poses[f].is_some()).collect();
         let mut rig = Rig { nodes: Vec::new(), skeleton: sk, reference: Vec::new(), solved };
+        // The rest pose is the frame the reference frame takes its poses from: a free joint's
+        // point there is where it is in that frame.
+        let rest_frame = rig.source_frame(sk.reference_frame);
         let reference = rig.segment_poses(sk.reference_frame);
         rig.reference = reference.clone();
         let point = |seg: usize, p: &Vector3<f64>| (reference[seg] * Point3::from(*p)).coords;
-        let joint_point = |j: usize| point(sk.joints[j].parent, &sk.joints[j].center_in_parent);
+        let joint_point = |j: usize| point(sk.joints[j].parent, &sk.joints[j].point_in_parent(rest_frame));
 
         let mut nodes = Vec::with_capacity(1 + sk.joints.len() + sk.ends.len());
         let root_targets: Vec<Vector3<f64>> = topo.child_joints[0].iter().map(|&j| joint_point(j)).collect();
@@ -138,25 +141,30 @@ impl<'a> Rig<'a> {
     /// solved takes the nearest solved frame's poses (the earlier one on a tie).
     pub fn segment_poses(&self, frame: usize) -> Vec<Isometry3<f64>> {
         let sk = self.skeleton;
+        sk.segment_poses(self.source_frame(frame))
+            .unwrap_or_else(|| vec![Isometry3::identity(); sk.topology.segments.len()])
+    }
+
+    /// The frame whose poses [`segment_poses`](Self::segment_poses) gives for `frame`: itself
+    /// where it was solved, else the nearest solved frame (the earlier one on a tie).
+    fn source_frame(&self, frame: usize) -> usize {
         let solved = &self.solved;
-        let src = if sk.root_poses[frame].is_some() {
-            frame
-        } else {
-            let k = solved.partition_point(|&s| s < frame);
-            match (k.checked_sub(1).map(|i| solved[i]), solved.get(k)) {
-                (Some(a), Some(&b)) => {
-                    if frame - a <= b - frame {
-                        a
-                    } else {
-                        b
-                    }
+        if self.skeleton.root_poses[frame].is_some() {
+            return frame;
+        }
+        let k = solved.partition_point(|&s| s < frame);
+        match (k.checked_sub(1).map(|i| solved[i]), solved.get(k)) {
+            (Some(a), Some(&b)) => {
+                if frame - a <= b - frame {
+                    a
+                } else {
+                    b
                 }
-                (Some(a), None) => a,
-                (None, Some(&b)) => b,
-                (None, None) => frame,
             }
-        };
-        sk.segment_poses(src).unwrap_or_else(|| vec![Isometry3::identity(); sk.topology.segments.len()])
+            (Some(a), None) => a,
+            (None, Some(&b)) => b,
+            (None, None) => frame,
+        }
     }
 
     /// Segment poses at the reference frame (topology order).
