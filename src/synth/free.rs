@@ -148,11 +148,14 @@ pub(super) fn solve(
     for (k, part) in parts.iter().enumerate() {
         if part.segments.len() == 1 {
             // No joint checks a lone segment: a sample that jumps away from both its
-            // neighbours in time is a glitch, left out and bridged like a gap.
+            // neighbours in time is a glitch, left out and bridged like a gap, unless the
+            // motion on one side carried on at its speed reaches it (a bounce, a hit).
             let track = tracks[part.root].track();
             let jumps = super::noise::jumps(track, &vec![true; nf]);
-            let glitches: Vec<usize> = (0..nf).filter(|&f| jumps[f]).collect();
-            let root = (0..nf).map(|f| if jumps[f] { None } else { track.get(f).copied() }).collect();
+            let glitches: Vec<usize> = (0..nf).filter(|&f| jumps[f] && !carried_on(track, f)).collect();
+            let root = (0..nf)
+                .map(|f| if glitches.binary_search(&f).is_ok() { None } else { track.get(f).copied() })
+                .collect();
             solved.push(Solved { root, skeleton: None, glitches });
             continue;
         }
@@ -332,6 +335,36 @@ pub(super) fn solve(
 }
 
 /// The error for a part of the tree that no frame measured.
+/// Whether sample `f` of a lone segment is where the motion of frames `f - 2, f - 1` or of
+/// `f + 2, f + 1` carried on at its speed arrives: half as far from it or less as from the
+/// mean of its neighbours, in position and in rotation (0.1 mm and 1 mrad aside). A ball that
+/// bounces at `f` is, by either side; a glitch is far from both.
+fn carried_on(track: crate::capture::Track, f: usize) -> bool {
+    if f < 2 || f + 2 >= track.len() {
+        return false;
+    }
+    let [Some(a0), Some(a), Some(b), Some(c), Some(c1)] =
+        [f - 2, f - 1, f, f + 1, f + 2].map(|g| track.get(g).copied())
+    else {
+        return false;
+    };
+    let apart = |x: &Isometry3<f64>, y: &Isometry3<f64>| {
+        ((x.translation.vector - y.translation.vector).norm(), x.rotation.angle_to(&y.rotation))
+    };
+    let (mid_t, mid_r) = apart(&b, &a.lerp_slerp(&c, 0.5));
+    // The pose one more frame on at the speed from `from` to `to`.
+    let on = |from: &Isometry3<f64>, to: &Isometry3<f64>| {
+        Isometry3::from_parts(
+            (2.0 * to.translation.vector - from.translation.vector).into(),
+            to.rotation * from.rotation.inverse() * to.rotation,
+        )
+    };
+    [on(&a0, &a), on(&c1, &c)].iter().any(|x| {
+        let (t, r) = apart(&b, x);
+        t <= 0.5 * mid_t + 1e-4 && r <= 0.5 * mid_r + 1e-3
+    })
+}
+
 fn never_measured(path: &std::path::Path, segment: &str, joint: Option<&str>) -> Error {
     let at = match joint {
         Some(j) => Location::joint(j),
@@ -449,5 +482,34 @@ mod tests {
         }
         assert_eq!(sk.joints.iter().filter(|j| j.kind == JointKind::Free).count(), 2);
         assert_eq!(sk.root_poses.iter().filter(|p| p.is_some()).count(), 200);
+    }
+    /// A lone ball that bounces (its height |sin|, turning as it goes) is followed through
+    /// every bounce, which a glitch test on the neighbours alone took for glitches; a glitch
+    /// between bounces is still left out.
+    #[test]
+    fn a_lone_ball_keeps_its_bounces_and_loses_its_glitch() {
+        let topo = topology();
+        let mut g = generate(&topo, &GenerateOptions { frames: 200, ..Default::default() });
+        let ball = topo.segments.iter().position(|s| s == "ball_body").unwrap();
+        let bounce = |f: usize| {
+            let t = f as f64;
+            Isometry3::new(
+                nalgebra::Vector3::new(0.02 * t, 0.5 * (std::f64::consts::PI * t / 24.0).sin().abs(), 0.3),
+                nalgebra::Vector3::new(0.0, 0.0, -0.1 * t),
+            )
+        };
+        for f in 0..200 {
+            *g.capture.segments[ball].poses.get_mut(f).unwrap() = bounce(f);
+        }
+        let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
+        assert!(sk.warnings.iter().all(|w| w.kind != WarningKind::Outliers), "{:?}", sk.warnings);
+        for f in (0..200).filter(|f| f % 24 == 0) {
+            let d = sk.segment_poses(f).unwrap()[ball].translation.vector - bounce(f).translation.vector;
+            assert!(d.norm() < 1e-6, "frame {f}: {} m off", d.norm());
+        }
+        g.capture.segments[ball].poses.get_mut(60).unwrap().translation.vector.x += 0.08;
+        let sk = solve(&g.capture, &topo, &SolveOptions::default()).unwrap();
+        let w = sk.warnings.iter().find(|w| w.kind == WarningKind::Outliers).unwrap();
+        assert_eq!(w.text, "ball_body: 1 sample treated as an outlier and left out (frame 60)");
     }
 }
