@@ -194,6 +194,9 @@ pub enum WarningKind {
     Outliers,
     /// A segment was not measured in some frames (gaps filled).
     Gaps,
+    /// Nothing of a part beyond a free joint (or of the root's part) was measured in some
+    /// frames: its pose there is interpolated.
+    PartGaps,
     /// Frames that could not be solved at all.
     Unsolved,
     /// Anything else.

@@ -109,6 +109,7 @@ pub fn group_warnings(warnings: &[Warning]) -> Vec<String> {
             WarningKind::LooseAxis => "hinge axes are poorly determined",
             WarningKind::Outliers => "segments have samples left out as outliers",
             WarningKind::Gaps => "segments were not measured in some frames (filled)",
+            WarningKind::PartGaps => "parts of the skeleton were not measured in some frames (interpolated)",
             WarningKind::Unsolved | WarningKind::Other => "",
         };
         if ws.len() == 1 || heading.is_empty() {
@@ -155,6 +156,26 @@ mod tests {
             vec![
                 "3 joints turn off their hinge axis: left_knee 3.4°, right_knee 3.3°, left_ankle 3.5°".to_owned(),
                 "left_hand: not measured in 12 frames (3–14); filled".to_owned(),
+            ]
+        );
+    }
+
+    /// Regression: a part interpolated beyond a free joint was counted among the segments not
+    /// measured, by its joint's name ("7 segments were not measured …: base …, prop 20 frames").
+    #[test]
+    fn parts_interpolated_beyond_free_joints_have_a_line_of_their_own() {
+        let gap = |kind, subject: &str| Warning::new(kind, subject, "20 frames", format!("{subject}: …"));
+        let ws = vec![
+            gap(WarningKind::Gaps, "left_hand"),
+            gap(WarningKind::PartGaps, "prop"),
+            gap(WarningKind::Gaps, "right_hand"),
+            gap(WarningKind::PartGaps, "ball"),
+        ];
+        assert_eq!(
+            group_warnings(&ws),
+            vec![
+                "2 segments were not measured in some frames (filled): left_hand 20 frames, right_hand 20 frames",
+                "2 parts of the skeleton were not measured in some frames (interpolated): prop 20 frames, ball 20 frames",
             ]
         );
     }

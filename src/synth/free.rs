@@ -242,7 +242,7 @@ pub(super) fn solve(
                 None => (root_name.as_str(), format!("nothing from {root_name} to the free joints")),
             };
             warnings.push(Warning::new(
-                WarningKind::Gaps,
+                WarningKind::PartGaps,
                 subject,
                 plural(filled.len(), "frame"),
                 format!(
