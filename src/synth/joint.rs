@@ -290,23 +290,40 @@ fn still_joint(s: &JointSamples, w: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
     (if n > 0.0 { sum / n } else { Vector3::zeros() }, Vector3::zeros())
 }
 
+/// A child origin that stays within this of its mean position in the parent's frame (metres)
+/// moves only by rounding: the joint is at it, as a BVH's joints are at their children's origins.
+pub const ORIGIN_AT_JOINT_M: f64 = 1e-9;
+
 /// Solves a spherical joint: the centre `u` (parent frame) and `v` (child frame).
 pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: Noise, noise_c: Noise) -> JointFit {
     let n = s.relative.len();
     let mut warnings = Vec::new();
-    // Closed form: the screw axes of the displacements meet at the centre.
-    let lines: Vec<_> =
-        pair_screws(s).iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
     let mean_t = s.relative.iter().map(|r| r.translation.vector).sum::<Vector3<f64>>() / n as f64;
-    let (mut u, _) = nearest_point_to_lines(&lines, &mean_t).unwrap_or((mean_t, 0.0));
-    let mut v =
-        s.relative.iter().map(|r| r.inverse() * nalgebra::Point3::from(u)).map(|p| p.coords).sum::<Vector3<f64>>()
-            / n as f64;
-
     let mut w = vec![1.0; n];
     let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
-    for round in 0..8 {
+    let (mut u, mut v);
+    let at_origin = s.relative.iter().all(|r| (r.translation.vector - mean_t).amax() <= ORIGIN_AT_JOINT_M);
+    if at_origin {
+        // The child's origin never moves in the parent (a BVH joint, exact to rounding): it is
+        // the centre, which zeroes every residual; the least squares below would find it too,
+        // in four rounds or more. One round of weights and normal matrix gives its figures.
+        (u, v) = (mean_t, Vector3::zeros());
+        let r = point_residuals(s, &u, &v);
+        let (weights, sigma) = robust_weights(&r, 2, 1.538, 1e-6);
+        w = weights;
+        pos_sigma = sigma;
+        let sys = point_system(s, &w);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, weighted_var(&r, &w, 6.0));
+    } else {
+        // Closed form: the screw axes of the displacements meet at the centre.
+        let lines: Vec<_> =
+            pair_screws(s).iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
+        (u, _) = nearest_point_to_lines(&lines, &mean_t).unwrap_or((mean_t, 0.0));
+        v = s.relative.iter().map(|r| r.inverse() * nalgebra::Point3::from(u)).map(|p| p.coords).sum::<Vector3<f64>>()
+            / n as f64;
+    }
+    for round in 0..if at_origin { 0 } else { 8 } {
         let r = point_residuals(s, &u, &v);
         let (weights, sigma) = robust_weights(&r, round, 1.538, 1e-6);
         w = weights;
