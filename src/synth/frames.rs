@@ -335,7 +335,14 @@ pub struct FrameSolver<'a> {
     y: Vec<Vector3<f64>>,
     /// The steps still to come below which a fit has converged (see [`CONVERGED_REMAINING`]).
     converged_remaining: f64,
+    /// Every segment used, for [`exact_state`](Self::exact_state).
+    all_used: Vec<bool>,
 }
+
+/// A closed-form state within this of every measured segment (metres, radians; on every
+/// axis) is the fit's solution: with every segment's error below it, the whole state is within
+/// a few times it of the optimum, far inside the fit's convergence threshold [`CONVERGED`].
+pub const EXACT: f64 = 1e-8;
 
 /// The spread of the pull towards the previous frame on joints whose child is left out.
 pub const PRIOR_SIGMA_RAD: f64 = 0.05;
@@ -464,6 +471,7 @@ impl<'a> FrameSolver<'a> {
             bias: vec![Vector6::zeros(); ns],
             y: vec![Vector3::zeros(); nj],
             converged_remaining: CONVERGED_REMAINING.max(CONVERGED_NOISE_FRACTION * smallest_noise(noise)),
+            all_used: vec![true; ns],
         }
     }
 
@@ -1008,6 +1016,47 @@ impl<'a> FrameSolver<'a> {
             chain *= self.relative(j, &st.rotations[j]);
         }
         st.root = meas[s].unwrap() * chain.inverse();
+        true
+    }
+
+    /// Whether a frame's closed-form state can be exact: every ball joint sits at its child's
+    /// origin (a BVH's joints), so the measured relative rotations alone place every segment.
+    pub fn may_be_exact(&self) -> bool {
+        self.geom.iter().all(|g| !matches!(g.kind, JointKind::Spherical) || g.v == Vector3::zeros())
+    }
+
+    /// The closed-form state of one frame ([`initial_state`](Self::initial_state) from
+    /// `held`, every segment used) when it already matches every segment to within
+    /// [`EXACT`] (metres and radians): then no fit could move it by more than its own
+    /// convergence threshold, and it is the frame's solution, with its errors as after a
+    /// [`fit`](Self::fit). `false`, with `st` undefined, where some segment is not matched.
+    pub fn exact_state(&mut self, meas: &[Option<Isometry3<f64>>], held: &FrameState, st: &mut FrameState) -> bool {
+        if meas.iter().any(Option::is_none) {
+            return false;
+        }
+        // (Taken out for the call: it borrows the solver.)
+        let all = std::mem::take(&mut self.all_used);
+        let placed = self.initial_state(meas, &all, held, st);
+        self.all_used = all;
+        if !placed {
+            return false;
+        }
+        self.forward(st);
+        for (s, m) in meas.iter().enumerate() {
+            let m = m.as_ref().expect("every segment measured");
+            let p = &self.poses[s];
+            let off_rotation = log_rotation(&(p.rotation * m.rotation.inverse())).amax();
+            let off_position = (p.translation.vector - m.translation.vector).amax();
+            if off_rotation > EXACT || off_position > EXACT {
+                return false;
+            }
+            self.resid[s] = self.residual(s, m);
+        }
+        for q in st.rotations.iter_mut() {
+            *q = unit(q);
+        }
+        st.root.rotation = unit(&st.root.rotation);
+        self.settle();
         true
     }
 

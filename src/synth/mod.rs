@@ -807,6 +807,10 @@ fn first_pass(
     let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
     let mut measured = vec![false; ns];
     let mut used = vec![false; ns];
+    // Where a frame's closed form can be exact (a BVH's joints), it is tried first; after a
+    // frame where it is not, the next try waits twice as long as the last (up to 64 frames).
+    let may_be_exact = solver.may_be_exact();
+    let (mut next_try, mut wait) = (0usize, 1usize);
     for f in 0..nf {
         if let Some((tell, solved)) = progress
             && f % 256 == 255
@@ -820,6 +824,18 @@ fn first_pass(
         used.copy_from_slice(&measured);
         let flags = &flagged[f * nj..(f + 1) * nj];
         let jump = &jumps[f * ns..(f + 1) * ns];
+        if may_be_exact && f >= next_try && !flags.iter().any(|&x| x) {
+            if solver.exact_state(&frame_meas, &held, &mut st) {
+                solver.errors(&mut motion.errors[f * ns..(f + 1) * ns]);
+                store_frame(&mut motion, f, &st, &used);
+                std::mem::swap(&mut held, &mut held2);
+                held.clone_from(&st);
+                wait = 1;
+                continue;
+            }
+            next_try = f + wait;
+            wait = (2 * wait).min(64);
+        }
         if flags.iter().any(|&x| x) {
             for s in frames::blame(topo, &measured, flags, jump) {
                 used[s] = false;
