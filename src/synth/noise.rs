@@ -46,11 +46,12 @@ pub fn estimate_translation(poses: Track) -> f64 {
 
 /// The translation and rotation noise, each computed only when asked for (else the floor).
 fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64) {
-    let mut dt = Vec::new();
-    let mut dr = Vec::new();
-    let mut windows = 0usize;
     // A thousand or two windows pin a median to a few percent; more only cost time.
     let every = (poses.len() / 1500).max(1);
+    let most = 3 * poses.len().saturating_sub(4).div_ceil(every);
+    let mut dt = Vec::with_capacity(if translation { most } else { 0 });
+    let mut dr = Vec::with_capacity(if rotation { most } else { 0 });
+    let mut windows = 0usize;
     for start in (0..poses.len().saturating_sub(4)).step_by(every) {
         let w = |k: usize| poses.get(start + k).copied();
         let [Some(a), Some(b), Some(c), Some(d), Some(e)] = [w(0), w(1), w(2), w(3), w(4)] else {
@@ -64,9 +65,8 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
             dt.extend(t.iter().map(|v| v.abs()));
         }
         if rotation {
-            let rel = |x: &Isometry3<f64>| -> Vector3<f64> {
-                super::frames::log_rotation(&(x.rotation * c.rotation.inverse()))
-            };
+            let to_c = c.rotation.inverse();
+            let rel = |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * to_c)) };
             let r = rel(&a) - 4.0 * rel(&b) - 4.0 * rel(&d) + rel(&e);
             dr.extend(r.iter().map(|v| v.abs()));
         }
