@@ -699,3 +699,36 @@ pub fn fit_revolute(
         warnings,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Translation3;
+
+    /// A child whose origin sits at the joint (a BVH's) gets that origin as its centre in
+    /// closed form, and the same centre as the iterative fit finds when the origin moves a
+    /// little (1 µm, above the closed form's 1 nm).
+    #[test]
+    fn a_child_origin_at_the_joint_is_its_centre() {
+        let offset = Vector3::new(0.1, -0.4, 0.05);
+        let samples = |wobble: f64| {
+            let relative: Vec<Isometry3<f64>> = (0..200)
+                .map(|f| {
+                    let t = f as f64 * 0.05;
+                    let q = UnitQuaternion::from_euler_angles(0.8 * t.sin(), 0.5 * (1.3 * t).cos(), 0.3 * t);
+                    let shift = Vector3::new((7.0 * t).sin(), (5.0 * t).cos(), (3.0 * t).sin()) * wobble;
+                    Isometry3::from_parts(Translation3::from(offset + shift), q)
+                })
+                .collect();
+            JointSamples::new((0..200).collect(), relative)
+        };
+        let noise = Noise::FLOOR;
+        let exact = fit_spherical("knee", "shin", &samples(0.0), noise, noise);
+        assert_eq!(exact.v, Vector3::zeros());
+        assert!((exact.u - offset).amax() < 1e-15, "{:?}", exact.u);
+        assert!(exact.residual_rms_m < 1e-15 && exact.warnings.is_empty() && exact.point_from_motion);
+        let fitted = fit_spherical("knee", "shin", &samples(1e-6), noise, noise);
+        assert!((fitted.u - offset).amax() < 1e-5 && fitted.v.amax() < 1e-5, "{:?} {:?}", fitted.u, fitted.v);
+        assert_ne!(fitted.v, Vector3::zeros(), "the wobbling origin takes the iterative fit");
+    }
+}
