@@ -558,19 +558,40 @@ pub fn fit_revolute(
     // The point: the same corrected system as a spherical joint, with the direction along the
     // axis (n = [a_p; a_c], which a pure hinge leaves free) fixed by a constraint.
     let nvec = Vector6::new(a_p.x, a_p.y, a_p.z, a_c.x, a_c.y, a_c.z);
-    let mut u = nearest_point_to_lines(
-        &screws.iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect::<Vec<_>>(),
-        previous_point,
-    )
-    .map(|(p, _)| p)
-    .unwrap_or(*previous_point);
-    let mut v =
-        s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>() / n as f64;
     let mut w = w_axis.clone();
     let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
     let mut rhs = Vector6::zeros();
-    for round in 0..8 {
+    let mean_t = s.relative.iter().map(|r| r.translation.vector).sum::<Vector3<f64>>() / n as f64;
+    let at_origin = s.relative.iter().all(|r| (r.translation.vector - mean_t).amax() <= ORIGIN_AT_JOINT_M);
+    let (mut u, mut v);
+    if at_origin {
+        // The child's origin never moves in the parent (a BVH joint): it is on the axis and
+        // zeroes every point residual, where the constrained fit below would end up too (the
+        // point along the axis nearest the child's origin, or the centre the motion fixes).
+        // One round of weights and normal matrix gives its figures.
+        (u, v) = (mean_t, Vector3::zeros());
+        let r = point_residuals(s, &u, &v);
+        let (w_pos, sigma) = robust_weights(&r, 2, 1.538, 1e-6);
+        pos_sigma = sigma;
+        w = w_pos.iter().zip(&w_axis).map(|(a, b)| a.min(*b)).collect();
+        let sys = point_system(s, &w);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, weighted_var(&r, &w, 5.0));
+        rhs = sys.rhs;
+    } else {
+        u = nearest_point_to_lines(
+            &screws
+                .iter()
+                .map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2)))
+                .collect::<Vec<_>>(),
+            previous_point,
+        )
+        .map(|(p, _)| p)
+        .unwrap_or(*previous_point);
+        v = s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>()
+            / n as f64;
+    }
+    for round in 0..if at_origin { 0 } else { 8 } {
         let r = point_residuals(s, &u, &v);
         let (w_pos, sigma) = robust_weights(&r, round, 1.538, 1e-6);
         pos_sigma = sigma;
@@ -730,5 +751,25 @@ mod tests {
         let fitted = fit_spherical("knee", "shin", &samples(1e-6), noise, noise);
         assert!((fitted.u - offset).amax() < 1e-5 && fitted.v.amax() < 1e-5, "{:?} {:?}", fitted.u, fitted.v);
         assert_ne!(fitted.v, Vector3::zeros(), "the wobbling origin takes the iterative fit");
+    }
+
+    /// A hinge whose child origin sits at the joint, turning 0.2° off its axis as well, has
+    /// that origin as its point: the constrained fit's point along the axis is not taken.
+    #[test]
+    fn a_hinge_child_origin_at_the_joint_is_its_point() {
+        let offset = Vector3::new(0.0, -0.45, 0.02);
+        let axis = Unit::new_normalize(Vector3::new(1.0, 0.1, -0.2));
+        let relative: Vec<Isometry3<f64>> = (0..200)
+            .map(|f| {
+                let t = f as f64 * 0.05;
+                let off = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2f64.to_radians() * (3.0 * t).cos());
+                let q = off * UnitQuaternion::from_axis_angle(&axis, 1.1 * t.sin());
+                Isometry3::from_parts(Translation3::from(offset), q)
+            })
+            .collect();
+        let s = JointSamples::new((0..200).collect(), relative);
+        let fit = fit_revolute("knee", "shin", &s, Noise::FLOOR, Noise::FLOOR, &Vector3::zeros(), true);
+        assert!(matches!(fit.kind, JointKind::Revolute { .. }));
+        assert!((fit.u - offset).amax() < 1e-9 && fit.v.amax() < 1e-9, "{:?} {:?}", fit.u, fit.v);
     }
 }
