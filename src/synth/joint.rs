@@ -290,23 +290,40 @@ fn still_joint(s: &JointSamples, w: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
     (if n > 0.0 { sum / n } else { Vector3::zeros() }, Vector3::zeros())
 }
 
+/// A child origin that stays within this of its mean position in the parent's frame (metres)
+/// moves only by rounding: the joint is at it, as a BVH's joints are at their children's origins.
+pub const ORIGIN_AT_JOINT_M: f64 = 1e-9;
+
 /// Solves a spherical joint: the centre `u` (parent frame) and `v` (child frame).
 pub fn fit_spherical(name: &str, child_name: &str, s: &JointSamples, noise_p: Noise, noise_c: Noise) -> JointFit {
     let n = s.relative.len();
     let mut warnings = Vec::new();
-    // Closed form: the screw axes of the displacements meet at the centre.
-    let lines: Vec<_> =
-        pair_screws(s).iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
     let mean_t = s.relative.iter().map(|r| r.translation.vector).sum::<Vector3<f64>>() / n as f64;
-    let (mut u, _) = nearest_point_to_lines(&lines, &mean_t).unwrap_or((mean_t, 0.0));
-    let mut v =
-        s.relative.iter().map(|r| r.inverse() * nalgebra::Point3::from(u)).map(|p| p.coords).sum::<Vector3<f64>>()
-            / n as f64;
-
     let mut w = vec![1.0; n];
     let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
-    for round in 0..8 {
+    let (mut u, mut v);
+    let at_origin = s.relative.iter().all(|r| (r.translation.vector - mean_t).amax() <= ORIGIN_AT_JOINT_M);
+    if at_origin {
+        // The child's origin never moves in the parent (a BVH joint, exact to rounding): it is
+        // the centre, which zeroes every residual; the least squares below would find it too,
+        // in four rounds or more. One round of weights and normal matrix gives its figures.
+        (u, v) = (mean_t, Vector3::zeros());
+        let r = point_residuals(s, &u, &v);
+        let (weights, sigma) = robust_weights(&r, 2, 1.538, 1e-6);
+        w = weights;
+        pos_sigma = sigma;
+        let sys = point_system(s, &w);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, weighted_var(&r, &w, 6.0));
+    } else {
+        // Closed form: the screw axes of the displacements meet at the centre.
+        let lines: Vec<_> =
+            pair_screws(s).iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect();
+        (u, _) = nearest_point_to_lines(&lines, &mean_t).unwrap_or((mean_t, 0.0));
+        v = s.relative.iter().map(|r| r.inverse() * nalgebra::Point3::from(u)).map(|p| p.coords).sum::<Vector3<f64>>()
+            / n as f64;
+    }
+    for round in 0..if at_origin { 0 } else { 8 } {
         let r = point_residuals(s, &u, &v);
         let (weights, sigma) = robust_weights(&r, round, 1.538, 1e-6);
         w = weights;
@@ -541,19 +558,40 @@ pub fn fit_revolute(
     // The point: the same corrected system as a spherical joint, with the direction along the
     // axis (n = [a_p; a_c], which a pure hinge leaves free) fixed by a constraint.
     let nvec = Vector6::new(a_p.x, a_p.y, a_p.z, a_c.x, a_c.y, a_c.z);
-    let mut u = nearest_point_to_lines(
-        &screws.iter().map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2))).collect::<Vec<_>>(),
-        previous_point,
-    )
-    .map(|(p, _)| p)
-    .unwrap_or(*previous_point);
-    let mut v =
-        s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>() / n as f64;
     let mut w = w_axis.clone();
     let mut pos_sigma = f64::INFINITY;
     let mut normal = Matrix6::identity();
     let mut rhs = Vector6::zeros();
-    for round in 0..8 {
+    let mean_t = s.relative.iter().map(|r| r.translation.vector).sum::<Vector3<f64>>() / n as f64;
+    let at_origin = s.relative.iter().all(|r| (r.translation.vector - mean_t).amax() <= ORIGIN_AT_JOINT_M);
+    let (mut u, mut v);
+    if at_origin {
+        // The child's origin never moves in the parent (a BVH joint): it is on the axis and
+        // zeroes every point residual, where the constrained fit below would end up too (the
+        // point along the axis nearest the child's origin, or the centre the motion fixes).
+        // One round of weights and normal matrix gives its figures.
+        (u, v) = (mean_t, Vector3::zeros());
+        let r = point_residuals(s, &u, &v);
+        let (w_pos, sigma) = robust_weights(&r, 2, 1.538, 1e-6);
+        pos_sigma = sigma;
+        w = w_pos.iter().zip(&w_axis).map(|(a, b)| a.min(*b)).collect();
+        let sys = point_system(s, &w);
+        normal = corrected(&sys, noise_p, noise_c, &u, &v, weighted_var(&r, &w, 5.0));
+        rhs = sys.rhs;
+    } else {
+        u = nearest_point_to_lines(
+            &screws
+                .iter()
+                .map(|sc| (sc.point, sc.axis.into_inner(), (0.5 * sc.angle).sin().powi(2)))
+                .collect::<Vec<_>>(),
+            previous_point,
+        )
+        .map(|(p, _)| p)
+        .unwrap_or(*previous_point);
+        v = s.relative.iter().map(|r| (r.inverse() * nalgebra::Point3::from(u)).coords).sum::<Vector3<f64>>()
+            / n as f64;
+    }
+    for round in 0..if at_origin { 0 } else { 8 } {
         let r = point_residuals(s, &u, &v);
         let (w_pos, sigma) = robust_weights(&r, round, 1.538, 1e-6);
         pos_sigma = sigma;
@@ -680,5 +718,58 @@ pub fn fit_revolute(
         u,
         v,
         warnings,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Translation3;
+
+    /// A child whose origin sits at the joint (a BVH's) gets that origin as its centre in
+    /// closed form, and the same centre as the iterative fit finds when the origin moves a
+    /// little (1 µm, above the closed form's 1 nm).
+    #[test]
+    fn a_child_origin_at_the_joint_is_its_centre() {
+        let offset = Vector3::new(0.1, -0.4, 0.05);
+        let samples = |wobble: f64| {
+            let relative: Vec<Isometry3<f64>> = (0..200)
+                .map(|f| {
+                    let t = f as f64 * 0.05;
+                    let q = UnitQuaternion::from_euler_angles(0.8 * t.sin(), 0.5 * (1.3 * t).cos(), 0.3 * t);
+                    let shift = Vector3::new((7.0 * t).sin(), (5.0 * t).cos(), (3.0 * t).sin()) * wobble;
+                    Isometry3::from_parts(Translation3::from(offset + shift), q)
+                })
+                .collect();
+            JointSamples::new((0..200).collect(), relative)
+        };
+        let noise = Noise::FLOOR;
+        let exact = fit_spherical("knee", "shin", &samples(0.0), noise, noise);
+        assert_eq!(exact.v, Vector3::zeros());
+        assert!((exact.u - offset).amax() < 1e-15, "{:?}", exact.u);
+        assert!(exact.residual_rms_m < 1e-15 && exact.warnings.is_empty() && exact.point_from_motion);
+        let fitted = fit_spherical("knee", "shin", &samples(1e-6), noise, noise);
+        assert!((fitted.u - offset).amax() < 1e-5 && fitted.v.amax() < 1e-5, "{:?} {:?}", fitted.u, fitted.v);
+        assert_ne!(fitted.v, Vector3::zeros(), "the wobbling origin takes the iterative fit");
+    }
+
+    /// A hinge whose child origin sits at the joint, turning 0.2° off its axis as well, has
+    /// that origin as its point: the constrained fit's point along the axis is not taken.
+    #[test]
+    fn a_hinge_child_origin_at_the_joint_is_its_point() {
+        let offset = Vector3::new(0.0, -0.45, 0.02);
+        let axis = Unit::new_normalize(Vector3::new(1.0, 0.1, -0.2));
+        let relative: Vec<Isometry3<f64>> = (0..200)
+            .map(|f| {
+                let t = f as f64 * 0.05;
+                let off = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2f64.to_radians() * (3.0 * t).cos());
+                let q = off * UnitQuaternion::from_axis_angle(&axis, 1.1 * t.sin());
+                Isometry3::from_parts(Translation3::from(offset), q)
+            })
+            .collect();
+        let s = JointSamples::new((0..200).collect(), relative);
+        let fit = fit_revolute("knee", "shin", &s, Noise::FLOOR, Noise::FLOOR, &Vector3::zeros(), true);
+        assert!(matches!(fit.kind, JointKind::Revolute { .. }));
+        assert!((fit.u - offset).amax() < 1e-9 && fit.v.amax() < 1e-9, "{:?} {:?}", fit.u, fit.v);
     }
 }
