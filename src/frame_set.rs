@@ -159,6 +159,17 @@ impl FrameSet {
     }
 }
 
+/// The frame of `sorted` (ascending) nearest to `f`, the earlier one on a tie; `None` when
+/// `sorted` is empty.
+pub fn nearest(sorted: &[usize], f: usize) -> Option<usize> {
+    let k = sorted.partition_point(|&g| g < f);
+    match (k.checked_sub(1).map(|i| sorted[i]), sorted.get(k)) {
+        (Some(a), Some(&b)) => Some(if f - a <= b - f { a } else { b }),
+        (Some(a), None) => Some(a),
+        (None, b) => b.copied(),
+    }
+}
+
 impl FromIterator<bool> for FrameSet {
     fn from_iter<I: IntoIterator<Item = bool>>(iter: I) -> FrameSet {
         let iter = iter.into_iter();
@@ -173,6 +184,15 @@ impl FromIterator<bool> for FrameSet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_takes_the_earlier_frame_on_a_tie() {
+        let solved = [2, 6, 9];
+        let got: Vec<Option<usize>> = (0..12).map(|f| nearest(&solved, f)).collect();
+        let want = [2, 2, 2, 2, 2, 6, 6, 6, 9, 9, 9, 9].map(Some);
+        assert_eq!(got, want);
+        assert_eq!(nearest(&[], 3), None);
+    }
 
     #[test]
     fn flags_round_trip_across_word_boundaries() {

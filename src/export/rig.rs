@@ -148,23 +148,10 @@ impl<'a> Rig<'a> {
     /// The frame whose poses [`segment_poses`](Self::segment_poses) gives for `frame`: itself
     /// where it was solved, else the nearest solved frame (the earlier one on a tie).
     fn source_frame(&self, frame: usize) -> usize {
-        let solved = &self.solved;
         if self.skeleton.root_poses[frame].is_some() {
             return frame;
         }
-        let k = solved.partition_point(|&s| s < frame);
-        match (k.checked_sub(1).map(|i| solved[i]), solved.get(k)) {
-            (Some(a), Some(&b)) => {
-                if frame - a <= b - frame {
-                    a
-                } else {
-                    b
-                }
-            }
-            (Some(a), None) => a,
-            (None, Some(&b)) => b,
-            (None, None) => frame,
-        }
+        crate::frame_set::nearest(&self.solved, frame).unwrap_or(frame)
     }
 
     /// Segment poses at the reference frame (topology order).

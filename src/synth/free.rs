@@ -97,19 +97,7 @@ fn interpolate(poses: &mut [Option<Isometry3<f64>>]) -> Option<Vec<usize>> {
 /// Frame `f` takes each of `joint`'s per-frame values from the nearest frame of `solved` (the
 /// earlier one on a tie).
 fn hold_nearest(joint: &mut SolvedJoint, solved: &[usize], f: usize) {
-    let k = solved.partition_point(|&g| g < f);
-    let near = match (k.checked_sub(1).map(|i| solved[i]), solved.get(k)) {
-        (Some(a), Some(&b)) => {
-            if f - a <= b - f {
-                a
-            } else {
-                b
-            }
-        }
-        (Some(a), None) => a,
-        (None, Some(&b)) => b,
-        (None, None) => return,
-    };
+    let Some(near) = crate::frame_set::nearest(solved, f) else { return };
     if let Some(&q) = joint.relative_rotations.get(near) {
         joint.relative_rotations[f] = q;
     }
