@@ -601,10 +601,11 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
 
     // Directions of the two-point segments, per frame.
     let ns = sub.segments.len();
-    let mut lines: Vec<Option<Vec<Option<Vector3<f64>>>>> = vec![None; ns];
-    let mut lengths = vec![0.0; ns];
-    for s in 0..ns {
-        if let Some(Shape::Line { a, b }) = &shapes[old(s)] {
+    // Each on its own: on all cores.
+    let directions: Vec<Option<(f64, Track3, usize)>> = (0..ns)
+        .into_par_iter()
+        .map(|s| {
+            let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
             let raw: Vec<Option<Vector3<f64>>> = (0..nf).map(|f| Some(sm[*b][f]? - sm[*a][f]?)).collect();
             let mut ls: Vec<f64> = raw.iter().flatten().map(|d| d.norm()).collect();
             let mid = ls.len() / 2;
@@ -624,6 +625,13 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
                     }
                 })
                 .collect();
+            Some((len, d, dropped))
+        })
+        .collect();
+    let mut lines: Vec<Option<Vec<Option<Vector3<f64>>>>> = vec![None; ns];
+    let mut lengths = vec![0.0; ns];
+    for (s, found) in directions.into_iter().enumerate() {
+        if let Some((len, d, dropped)) = found {
             if dropped > 0 {
                 notes.push(format!(
                     "{}: {dropped} frames where its two points are not {:.0} mm apart (swapped or jumping) left out",
