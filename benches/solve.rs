@@ -3,6 +3,9 @@
 //! is 10k frames in ≤ 100 ms on one core, growing linearly. `solve_threads` solves 100k frames
 //! on 1 and 2 threads (issue 13: 2 threads in ≤ 0.6× the time of 1, with the same result).
 
+#[path = "common/mod.rs"]
+mod common;
+
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use kinsynth::generate::{GenerateOptions, generate};
 use kinsynth::synth::{SolveOptions, solve};
@@ -83,40 +86,17 @@ fn bench_cmu(c: &mut Criterion) {
 /// Every corpus BVH (tests/data/bvh/corpus.json) read and solved under `auto` (the file's own
 /// skeleton, joint types synthesized) and, for humanoids, under `human-pelvis` (the roles):
 /// issue 10 asks the first to stay within 1.5× of the second. `cargo bench --bench solve --
-/// bvh_corpus` runs these alone.
+/// bvh_corpus` runs these alone; `cargo bench --bench ratios` times each pair interleaved,
+/// which a drifting machine moves less.
 fn bench_corpus(c: &mut Criterion) {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bvh");
-    let Ok(text) = std::fs::read(dir.join("corpus.json")) else {
-        eprintln!("skipping the corpus bench: no tests/data/bvh/corpus.json");
-        return;
-    };
-    let corpus: serde_json::Value = serde_json::from_slice(&text).expect("corpus.json is JSON");
     let mut group = c.benchmark_group("bvh_corpus");
     group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
-    for f in corpus["files"].as_array().expect("a files list") {
-        let name = f["file"].as_str().expect("a file name");
-        let path = dir.join(name);
-        if kinsynth::input::bvh::read(&path).is_err() {
-            eprintln!("skipping {name}: the parser does not read it yet");
-            continue;
-        }
-        let humanoid = f["humanoid"].as_bool().unwrap_or(false);
+    for f in common::bvh_corpus() {
         for topology in ["auto", "human-pelvis"] {
-            if topology == "human-pelvis" && !humanoid {
+            if topology == "human-pelvis" && !f.humanoid {
                 continue;
             }
-            let opts = kinsynth::input::ReadOptions { topology: Some(topology.into()), ..Default::default() };
-            group.bench_function(format!("{name}/{topology}"), |b| {
-                b.iter(|| {
-                    let input = kinsynth::input::read_input(&path, &opts).expect("readable");
-                    let so = SolveOptions {
-                        frames_at_joints: true,
-                        synthesize_types: topology == "auto",
-                        ..Default::default()
-                    };
-                    solve(&input.capture, &input.topology, &so).expect("solvable")
-                })
-            });
+            group.bench_function(format!("{}/{topology}", f.name), |b| b.iter(|| common::solve_bvh(&f.path, topology)));
         }
     }
     group.finish();

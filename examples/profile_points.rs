@@ -11,63 +11,42 @@
 //! at the keypoints' segment poses; `none` builds the inputs only (what every run has in
 //! common).
 
-use kinsynth::generate::{GenerateOptions, PointKind, generate_points};
+#[path = "../benches/common/mod.rs"]
+mod common;
+
 use kinsynth::input::point_sets::assign;
-use kinsynth::synth::{SolveOptions, points, solve};
-use kinsynth::topology::Topology;
+use kinsynth::synth::points;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let what = args.get(1).map_or("keypoints", String::as_str);
     let times: usize = args.get(2).and_then(|t| t.parse().ok()).unwrap_or(1);
-    let topo = Topology::human_pelvis();
-    let opts = GenerateOptions { frames: 10_000, seed: 11, noise_mm: 10.0, noise_deg: 0.5, ..Default::default() };
-    let mut kp = generate_points(&topo, &opts, PointKind::Keypoints, 0.05).points;
-    let mk = generate_points(&topo, &opts, PointKind::Markers, 0.05).points;
-    for label in ["head_M1", "head_M2", "head_M3", "left_foot_M1", "right_foot_M1", "pelvis_M1"] {
-        let k = mk.labels.iter().position(|l| l == label).expect("generated");
-        kp.labels.push(label.to_owned());
-        kp.positions.push(mk.positions[k].clone());
-    }
-    let poses = generate_points(
-        &topo,
-        &GenerateOptions { noise_mm: 1.0, noise_deg: 0.5, ..opts.clone() },
-        PointKind::Markers,
-        0.0,
-    )
-    .poses;
+    let inputs = common::points_inputs();
     // Run inside a pool of its own: with RAYON_NUM_THREADS=1 every stage then runs on the
     // calling thread, and a profiler's call tree shows each stage's whole cost.
     let pool = rayon::ThreadPoolBuilder::new().build().expect("a thread pool");
-    pool.install(|| run(what, times, &topo, &kp, &poses));
+    pool.install(|| run(what, times, &inputs));
 }
 
-fn run(
-    what: &str,
-    times: usize,
-    topo: &Topology,
-    kp: &kinsynth::input::points::Points,
-    poses: &kinsynth::capture::Capture,
-) {
+fn run(what: &str, times: usize, inputs: &common::PointsInputs) {
     for _ in 0..times {
         let t = std::time::Instant::now();
         match what {
             "keypoints" => {
-                let (roles, _) = assign(&kp.labels, None);
-                let pc = points::to_capture(kp, &roles, topo).expect("posed");
+                let (roles, _) = assign(&inputs.keypoints.labels, None);
+                let pc = points::to_capture(&inputs.keypoints, &roles, &inputs.topology).expect("posed");
                 let posed = t.elapsed();
-                let sk = solve(&pc.capture, &pc.topology, &pc.solve_options()).expect("solvable");
+                let sk = kinsynth::synth::solve(&pc.capture, &pc.topology, &pc.solve_options()).expect("solvable");
                 std::hint::black_box(sk);
                 println!("keypoints: {:.1} ms ({:.1} ms to poses)", ms(t.elapsed()), ms(posed));
             }
             "to_capture" => {
-                let (roles, _) = assign(&kp.labels, None);
-                std::hint::black_box(points::to_capture(kp, &roles, topo).expect("posed"));
+                let (roles, _) = assign(&inputs.keypoints.labels, None);
+                std::hint::black_box(points::to_capture(&inputs.keypoints, &roles, &inputs.topology).expect("posed"));
                 println!("to_capture: {:.1} ms", ms(t.elapsed()));
             }
             "poses" => {
-                let sk = solve(poses, topo, &SolveOptions::default()).expect("solvable");
-                std::hint::black_box(sk);
+                std::hint::black_box(common::solve_poses(inputs));
                 println!("poses: {:.1} ms", ms(t.elapsed()));
             }
             _ => {}
