@@ -1,6 +1,7 @@
 //! The speed figures that are ratios between two solves, measured interleaved: issue 10's
 //! `--topology auto` against `--topology human-pelvis` on every corpus humanoid (bound 1.5×),
-//! and issue 12's 25 keypoints against the pose file (10 000 frames each, bound 2×).
+//! and issue 12's 25 keypoints against the pose file (10 000 frames each, bound 2×; once
+//! solved from memory, once read from a TRC and a pose file as well).
 //!
 //! Wall time on a shared or virtual machine drifts by tens of percent within a minute, which
 //! moves two benchmarks timed one after the other apart. Here the two solves of a pair run in
@@ -32,6 +33,11 @@ fn main() {
         println!("issue 12: 10 000 frames, median ms (bound 2×)");
         println!("{:<40} {:>10} {:>10} {:>7}", "", "keypoints", "poses", "ratio");
         println!("{:<40} {:>10.2} {:>10.2} {:>6.2}×", "points_vs_poses_10k", k, p, k / p);
+        // The same from files, as `kinsynth solve` reads them (TRC against a pose file).
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let (trc, json) = common::write_points_files(&inputs, dir.path());
+        let (k, p) = pair(|| common::solve_keypoints_file(&trc, &inputs.topology), || common::solve_poses_file(&json));
+        println!("{:<40} {:>10.2} {:>10.2} {:>6.2}×", "  read from files as well", k, p, k / p);
         println!();
     }
 

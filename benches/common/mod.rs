@@ -90,3 +90,31 @@ pub fn solve_bvh(path: &Path, topology: &str) -> Skeleton {
     let so = SolveOptions { frames_at_joints: true, synthesize_types: topology == "auto", ..Default::default() };
     solve(&input.capture, &input.topology, &so).expect("solvable")
 }
+
+/// Issue 12's two inputs written as a user has them: the keypoints as TRC, the poses as a pose
+/// file, in `dir`.
+pub fn write_points_files(inputs: &PointsInputs, dir: &Path) -> (PathBuf, PathBuf) {
+    let trc = dir.join("keypoints.trc");
+    let json = dir.join("poses.json");
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&trc).expect("a TRC file"));
+    kinsynth::input::trc::write(&inputs.keypoints, &mut out).expect("written");
+    drop(out);
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&json).expect("a pose file"));
+    kinsynth::input::pose_json::write_json(&inputs.poses, &mut out).expect("written");
+    drop(out);
+    (trc, json)
+}
+
+/// What `kinsynth solve KEYPOINTS.trc` does before writing: read, match the set, pose, solve.
+pub fn solve_keypoints_file(path: &Path, topology: &Topology) -> Skeleton {
+    let (pts, roles) = kinsynth::input::read_points(path, None, None).expect("readable");
+    let pc = points::to_capture(&pts, &roles, topology).expect("posed");
+    solve(&pc.capture, &pc.topology, &pc.solve_options()).expect("solvable")
+}
+
+/// What `kinsynth solve POSES.json --topology human-pelvis` does before writing: read, solve.
+pub fn solve_poses_file(path: &Path) -> Skeleton {
+    let opts = kinsynth::input::ReadOptions { topology: Some("human-pelvis".into()), ..Default::default() };
+    let input = kinsynth::input::read_input(path, &opts).expect("readable");
+    solve(&input.capture, &input.topology, &SolveOptions::default()).expect("solvable")
+}
