@@ -337,7 +337,24 @@ pub struct FrameSolver<'a> {
     converged_remaining: f64,
     /// Every segment used, for [`exact_state`](Self::exact_state).
     all_used: Vec<bool>,
+    /// Whether a fit may start from the factored normal matrix of the fit before (see
+    /// [`reuse_factors`](Self::reuse_factors)).
+    reuse: bool,
+    /// The factored matrix can be reused: built at the least damping, for `factor_used`.
+    factor_valid: bool,
+    factor_used: Vec<bool>,
+    /// Fits started from the factored matrix since it was built.
+    factor_age: usize,
+    /// Fits so far; the first that may start from an older matrix, and how many fits the
+    /// next failed try puts that off by (doubling up to 64 while tries fail).
+    fits: usize,
+    reuse_next: usize,
+    reuse_wait: usize,
 }
+
+/// Fits in a row that may start from one factored normal matrix (see
+/// [`FrameSolver::reuse_factors`]).
+const REUSE_MAX_AGE: usize = 8;
 
 /// A closed-form state within this of every measured segment (metres, radians; on every
 /// axis) is the fit's solution: with every segment's error below it, the whole state is within
@@ -472,7 +489,25 @@ impl<'a> FrameSolver<'a> {
             y: vec![Vector3::zeros(); nj],
             converged_remaining: CONVERGED_REMAINING.max(CONVERGED_NOISE_FRACTION * smallest_noise(noise)),
             all_used: vec![true; ns],
+            reuse: false,
+            factor_valid: false,
+            factor_used: vec![false; ns],
+            factor_age: 0,
+            fits: 0,
+            reuse_next: 0,
+            reuse_wait: 1,
         }
+    }
+
+    /// Lets each fit start from the factored normal matrix of the fit before, where that was
+    /// built for the same used segments at the least damping and no more than
+    /// [`REUSE_MAX_AGE`] fits ago: for consecutive frames of one capture, whose poses differ
+    /// little. The gradient is still each frame's own, so a fit ends at the same optimum; the
+    /// older matrix only slows its convergence slightly (a step that makes things worse builds
+    /// a fresh one, as in any fit, and so does a fit that needed more than two steps).
+    pub fn reuse_factors(&mut self, reuse: bool) {
+        self.reuse = reuse;
+        self.factor_valid = false;
     }
 
     /// The relative pose of joint j's child in its parent's frame.
@@ -652,6 +687,13 @@ impl<'a> FrameSolver<'a> {
             }
         }
         cost
+    }
+
+    /// [`factor`](Self::factor), noting the used segments it was built for.
+    fn factor_fresh(&mut self, damping: f64, used: &[bool]) {
+        self.factor(damping);
+        self.factor_used.copy_from_slice(used);
+        self.factor_age = 0;
     }
 
     /// Factors the normal matrix of the last `linearize` with `hessian`, its joint
@@ -841,17 +883,30 @@ impl<'a> FrameSolver<'a> {
     /// gradient is recomputed each step; it is rebuilt, with more damping, only when a step
     /// fails to lower the cost.
     pub fn fit(&mut self, st: &mut FrameState, meas: &[Option<Isometry3<f64>>], used: &[bool]) -> &[f64] {
-        let mut damping = 1e-9;
+        const LEAST_DAMPING: f64 = 1e-9;
+        let mut damping = LEAST_DAMPING;
         self.forward(st);
-        let mut cost = self.linearize(st, meas, used, true);
-        self.factor(damping);
+        self.fits += 1;
+        let reuse = self.reuse
+            && self.factor_valid
+            && self.fits >= self.reuse_next
+            && self.factor_age < REUSE_MAX_AGE
+            && self.factor_used.as_slice() == used;
+        let mut cost = self.linearize(st, meas, used, !reuse);
+        if reuse {
+            self.factor_age += 1;
+        } else {
+            self.factor_fresh(damping, used);
+        }
         // Whether the factored normal matrix was built at `st` itself.
-        let mut fresh = true;
+        let mut fresh = !reuse;
+        let mut steps = 0;
         let mut trial = std::mem::replace(&mut self.trial, FrameState::empty());
         let mut current = true;
         let mut last_change = f64::INFINITY;
         let mut converged = false;
         for _ in 0..FIT_MAX_STEPS {
+            steps += 1;
             self.step();
             trial.clone_from(st);
             let dx = std::mem::take(&mut self.dx);
@@ -883,6 +938,17 @@ impl<'a> FrameSolver<'a> {
                 cost = new_cost;
                 current = true;
                 fresh = false;
+                if !(reuse && steps == 2 && self.factor_age > 0) {
+                    continue;
+                }
+                // Two steps on the older matrix did not converge: the poses have moved too far
+                // from it; on with a matrix built here, and the next fits wait longer before
+                // trying an older one again.
+                self.reuse_wait = (2 * self.reuse_wait).min(64);
+                self.reuse_next = self.fits + self.reuse_wait;
+                cost = self.linearize(st, meas, used, true);
+                self.factor_fresh(damping, used);
+                fresh = true;
                 continue;
             }
             // The step made things worse: first a normal matrix built here, then more damping.
@@ -897,12 +963,18 @@ impl<'a> FrameSolver<'a> {
             }
             self.forward(st);
             cost = self.linearize(st, meas, used, true);
-            self.factor(damping);
+            self.factor_fresh(damping, used);
             fresh = true;
             current = true;
         }
         if !converged {
             self.capped_fits += 1;
+        }
+        // The next fit starts from this matrix only if it was built at the least damping and,
+        // if it was already old, still converged in two steps.
+        self.factor_valid = damping == LEAST_DAMPING && (self.factor_age == 0 || steps <= 2);
+        if reuse && self.factor_age > 0 && steps <= 2 {
+            self.reuse_wait = 1;
         }
         self.trial = trial;
         // A few products per fit drift off unit length by rounding alone; bring them back once,
@@ -962,7 +1034,11 @@ impl<'a> FrameSolver<'a> {
             }
             let rel = p.rotation.inverse() * c.rotation;
             // Within the tolerance angle τ of `rel` when |q·rel| > cos(τ/2).
-            let cos_half_tol = self.joint_close[j];
+            // Where the frame before fitted both segments more closely than the tolerance
+            // (near-exact data, a BVH's), a prediction off the measured rotation by more than
+            // five times that fit's errors is a worse start than the measurement itself.
+            let fitted = self.seg_err[joint.parent].1.hypot(self.seg_err[joint.child].1);
+            let cos_half_tol = self.joint_close[j].max((2.5 * fitted).min(1.0).cos());
             let close = |q: &UnitQuaternion<f64>| q.quaternion().dot(rel.quaternion()).abs() > cos_half_tol;
             match &self.geom[j].kind {
                 JointKind::Spherical => {
@@ -1000,8 +1076,12 @@ impl<'a> FrameSolver<'a> {
             if let Some(b) = before {
                 let t = 2.0 * held.root.translation.vector - b.root.translation.vector;
                 let r = held.root.rotation * b.root.rotation.inverse() * held.root.rotation;
-                let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > self.root_close;
-                if (t - st.root.translation.vector).norm() < self.root_near && near {
+                // As for the joints: no further off the measurement than five times the fit
+                // of the frame before allows.
+                let (fit_t, fit_r) = self.seg_err[0];
+                let close = self.root_close.max((2.5 * fit_r).min(1.0).cos());
+                let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > close;
+                if (t - st.root.translation.vector).norm() < self.root_near.min(5.0 * fit_t) && near {
                     st.root = Isometry3::from_parts(Translation3::from(t), r);
                 }
             }
@@ -1057,6 +1137,8 @@ impl<'a> FrameSolver<'a> {
         }
         st.root.rotation = unit(&st.root.rotation);
         self.settle();
+        // The frames it stands for move the poses on from the last factored matrix's.
+        self.factor_valid = false;
         true
     }
 

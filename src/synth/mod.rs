@@ -801,6 +801,8 @@ fn first_pass(
     let nj = topo.joints.len();
     let mut motion = frames::Motion::unsolved(geom, ns, nf);
     let mut solver = FrameSolver::new(topo, geom, noise);
+    // Consecutive frames: each fit may start from the normal matrix of the one before.
+    solver.reuse_factors(true);
     let mut held = first_state(topo, geom, meas);
     let mut held2 = held.clone();
     let mut st = held.clone();
