@@ -52,3 +52,34 @@ fn outputs_do_not_depend_on_the_number_of_threads() {
         }
     }
 }
+
+/// A BVH whose auto topology has free joints (rocketbox_biped_idle: thighs, clavicles and
+/// eyelids slide), so that its parts between them are solved side by side: its report, glTF
+/// and BVH are the same byte for byte on 1, 2 and 8 threads.
+#[test]
+fn parts_between_free_joints_do_not_depend_on_the_number_of_threads() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bvh/rocketbox_biped_idle.bvh");
+    let input = kinsynth::input::read_input(&path, &Default::default()).expect("readable");
+    let free = input.topology.joints.iter().filter(|j| j.kind == kinsynth::topology::JointType::Free).count();
+    assert!(free >= 2, "{free} free joints: the test needs several parts");
+    let opts = SolveOptions { frames_at_joints: true, synthesize_types: true, ..Default::default() };
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a thread pool");
+        pool.install(|| {
+            let sk = solve(&input.capture, &input.topology, &opts).expect("solvable");
+            let rig = Rig::new(&sk);
+            let (mut rep, mut glb, mut bv) = (Vec::new(), Vec::new(), Vec::new());
+            report::write_skeleton(&sk, &mut rep).unwrap();
+            gltf::write_glb(&sk, &rig, GltfOptions { mesh: true }, &mut glb).unwrap();
+            bvh::write(&sk, &rig, bvh::BvhUnits::Metres, &mut bv).unwrap();
+            vec![rep, glb, bv]
+        })
+    };
+    let one = on(1);
+    for threads in [2, 8] {
+        let many = on(threads);
+        for (k, name) in ["report", "glb", "bvh"].iter().enumerate() {
+            assert!(one[k] == many[k], "{name} differs between 1 and {threads} threads");
+        }
+    }
+}

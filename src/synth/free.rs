@@ -18,6 +18,7 @@ use crate::skeleton::WarningKind;
 use crate::skeleton::{Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, TypeChoice, Warning};
 use crate::topology::{JointType, Topology};
 use nalgebra::{Isometry3, Translation3};
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Whether `topo` has a free joint.
@@ -115,7 +116,7 @@ pub(super) fn solve(
     noise: &[Noise],
     choices: &[Option<TypeChoice>],
     opts: &SolveOptions,
-    solve_part: impl Fn(&Topology, &SolveOptions) -> Result<Skeleton>,
+    solve_part: impl Fn(&Topology, &SolveOptions) -> Result<Skeleton> + Sync,
 ) -> Result<Skeleton> {
     let nf = capture.frame_count;
     let ns = topo.segments.len();
@@ -132,8 +133,8 @@ pub(super) fn solve(
 
     // One progress count: the largest part tells it.
     let told = (0..parts.len()).max_by_key(|&k| (parts[k].segments.len(), std::cmp::Reverse(k))).unwrap_or(0);
-    let mut solved: Vec<Solved> = Vec::with_capacity(parts.len());
-    for (k, part) in parts.iter().enumerate() {
+    let solve_one = |k: usize| -> Result<Solved> {
+        let part = &parts[k];
         if part.segments.len() == 1 {
             // No joint checks a lone segment: a sample that jumps away from both its
             // neighbours in time is a glitch, left out and bridged like a gap, unless the
@@ -144,8 +145,7 @@ pub(super) fn solve(
             let root = (0..nf)
                 .map(|f| if glitches.binary_search(&f).is_ok() { None } else { track.get(f).copied() })
                 .collect();
-            solved.push(Solved { root, skeleton: None, glitches });
-            continue;
+            return Ok(Solved { root, skeleton: None, glitches });
         }
         let mut inside = vec![false; ns];
         for &s in &part.segments {
@@ -162,8 +162,17 @@ pub(super) fn solve(
             ..opts.clone()
         };
         let sk = solve_part(&sub, &part_opts)?;
-        solved.push(Solved { root: sk.root_poses.clone(), skeleton: Some(sk), glitches: Vec::new() });
-    }
+        Ok(Solved { root: sk.root_poses.clone(), skeleton: Some(sk), glitches: Vec::new() })
+    };
+    // The parts side by side, largest first (each is solved the same on any thread, so the
+    // result does not depend on their order or the number of threads); the first part in
+    // tree order that cannot be solved tells the error.
+    let mut order: Vec<usize> = (0..parts.len()).collect();
+    order.sort_by_key(|&k| std::cmp::Reverse(parts[k].segments.len()));
+    let mut done: Vec<(usize, Result<Solved>)> =
+        order.into_par_iter().with_max_len(1).map(|k| (k, solve_one(k))).collect();
+    done.sort_by_key(|&(k, _)| k);
+    let mut solved: Vec<Solved> = done.into_iter().map(|(_, r)| r).collect::<Result<_>>()?;
 
     let frame_solved: Vec<bool> = (0..nf).map(|f| solved.iter().any(|p| p.root[f].is_some())).collect();
     let mut warnings: Vec<Warning> = Vec::new();
