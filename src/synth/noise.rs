@@ -52,9 +52,17 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
     let mut dt = Vec::with_capacity(if translation { most } else { 0 });
     let mut dr = Vec::with_capacity(if rotation { most } else { 0 });
     let mut windows = 0usize;
+    // The window's five poses, each looked up once: consecutive windows share frames.
+    let mut window: [Option<&Isometry3<f64>>; 5] = [None; 5];
+    let mut next = 0usize;
     for start in (0..poses.len().saturating_sub(4)).step_by(every) {
-        let w = |k: usize| poses.get(start + k).copied();
-        let [Some(a), Some(b), Some(c), Some(d), Some(e)] = [w(0), w(1), w(2), w(3), w(4)] else {
+        let shared = (next.saturating_sub(start)).min(5);
+        window.rotate_left(5 - shared);
+        for k in shared..5 {
+            window[k] = poses.get(start + k);
+        }
+        next = start + 5;
+        let [Some(a), Some(b), Some(c), Some(d), Some(e)] = window else {
             continue;
         };
         windows += 1;
@@ -67,7 +75,7 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
         if rotation {
             let to_c = c.rotation.inverse();
             let rel = |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * to_c)) };
-            let r = rel(&a) - 4.0 * rel(&b) - 4.0 * rel(&d) + rel(&e);
+            let r = rel(a) - 4.0 * rel(b) - 4.0 * rel(d) + rel(e);
             dr.extend(r.iter().map(|v| v.abs()));
         }
     }
