@@ -100,9 +100,29 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
         reduced.segments.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
     let left_out: Vec<usize> =
         (0..full.segments.len()).filter(|&s| !reduced_segment.contains_key(full.segments[s].as_str())).collect();
+    // Their poses come from their parents' alone: the forward kinematics of each frame is
+    // taken only as far as the left-out segments and the segments above them (parents come
+    // before children, as in `Skeleton::segment_poses`, whose poses these are).
+    let mut needed = vec![false; full.segments.len()];
+    for &s in &left_out {
+        let mut at = s;
+        while !needed[at] {
+            needed[at] = true;
+            match full.parent_joint[at] {
+                Some(j) => at = full.joints[j].parent,
+                None => break,
+            }
+        }
+    }
+    let path: Vec<&SolvedJoint> = out.joints.iter().filter(|j| needed[j.child]).collect();
     let mut sums = vec![(0.0f64, 0.0f64, 0usize); full.segments.len()];
+    let mut poses = vec![nalgebra::Isometry3::identity(); full.segments.len()];
     for f in 0..nf {
-        let Some(poses) = out.segment_poses(f) else { continue };
+        let Some(root) = out.root_poses[f] else { continue };
+        poses[0] = root;
+        for j in &path {
+            poses[j.child] = poses[j.parent] * j.relative_pose(f);
+        }
         for &s in &left_out {
             if let Some(m) = pose(s, f) {
                 let dp = (poses[s].translation.vector - m.translation.vector).norm();
