@@ -20,7 +20,7 @@
 //! the noise its points give it.
 
 use super::noise::Noise;
-use crate::capture::{Capture, SegmentTrack};
+use crate::capture::{Capture, Poses, SegmentTrack};
 use crate::error::{Error, Location, Result};
 use crate::input::c3d::rigid_fit;
 use crate::input::point_sets::PointRole;
@@ -28,6 +28,7 @@ use crate::input::points::Points;
 use crate::topology::{JointType, Topology};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::cell::RefCell;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -104,14 +105,17 @@ fn mirror_pairs(labels: &[String], roles: &[Option<PointRole>]) -> Vec<(usize, u
 /// A point's trajectory: its position per frame, `None` where unseen.
 type Track3 = Vec<Option<Vector3<f64>>>;
 
+/// A point's trajectory as read, or a copy where [`unswap`] changed it.
+type RawTrack<'a> = Cow<'a, [Option<Vector3<f64>>]>;
+
 /// A tracked point: its filtered position, the frame of it, and its velocity per frame.
 type Track = (Vector3<f64>, usize, Vector3<f64>);
 
 /// Swaps mirrored points back where the other's label follows each one's track better:
 /// each track is predicted at constant velocity from its last frames, and a frame whose
 /// crossed assignment is less than half as far off (and the straight one 3 cm off or more)
-/// is crossed back. Returns the frames swapped.
-fn unswap(tracks: &mut [Vec<Option<Vector3<f64>>>], pairs: &[(usize, usize)]) -> usize {
+/// is crossed back. Returns the frames swapped. A track is copied only where a swap changes it.
+fn unswap(tracks: &mut [RawTrack], pairs: &[(usize, usize)]) -> usize {
     let mut points: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
     points.sort_unstable();
     let disjoint = points.windows(2).all(|w| w[0] != w[1]);
@@ -127,7 +131,7 @@ fn unswap(tracks: &mut [Vec<Option<Vector3<f64>>>], pairs: &[(usize, usize)]) ->
             .sum();
     }
     // Pairs that share no point: on all cores.
-    let mut taken: Vec<(Track3, Track3)> =
+    let mut taken: Vec<(RawTrack, RawTrack)> =
         pairs.iter().map(|&(a, b)| (std::mem::take(&mut tracks[a]), std::mem::take(&mut tracks[b]))).collect();
     let count = taken.par_iter_mut().map(|(ta, tb)| unswap_pair(ta, tb)).sum();
     for (&(a, b), (ta, tb)) in pairs.iter().zip(taken) {
@@ -137,7 +141,7 @@ fn unswap(tracks: &mut [Vec<Option<Vector3<f64>>>], pairs: &[(usize, usize)]) ->
 }
 
 /// [`unswap`] of one mirrored pair of tracks; returns the frames swapped.
-fn unswap_pair(ta: &mut [Option<Vector3<f64>>], tb: &mut [Option<Vector3<f64>>]) -> usize {
+fn unswap_pair(ta: &mut RawTrack, tb: &mut RawTrack) -> usize {
     let mut count = 0;
     let n = ta.len().min(tb.len());
     // Last position, its frame, and the velocity per frame.
@@ -153,8 +157,8 @@ fn unswap_pair(ta: &mut [Option<Vector3<f64>>], tb: &mut [Option<Vector3<f64>>])
             let straight = (xa - pa).norm() + (xb - pb).norm();
             let crossed = (xb - pa).norm() + (xa - pb).norm();
             if straight > 0.03 && crossed < 0.5 * straight {
-                ta[f] = Some(xb);
-                tb[f] = Some(xa);
+                ta.to_mut()[f] = Some(xb);
+                tb.to_mut()[f] = Some(xa);
                 count += 1;
             }
         } else if let (Some(pa), Some(pb)) = (predict(&last[0], f), predict(&last[1], f)) {
@@ -168,8 +172,8 @@ fn unswap_pair(ta: &mut [Option<Vector3<f64>>], tb: &mut [Option<Vector3<f64>>])
                 && (seen - own).norm() > 0.03
                 && (seen - other).norm() < 0.5 * (seen - own).norm()
             {
-                ta[f] = xb;
-                tb[f] = xa;
+                ta.to_mut()[f] = xb;
+                tb.to_mut()[f] = xa;
                 count += 1;
             }
         }
@@ -303,7 +307,7 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
     // Most windows are full: there the fit's value at the centre is a fixed weighted sum of the
     // samples, computed once. Leaving out a window's samples only ever empties it further.
     let weights = quadratic_weights((2u64 << (2 * h)) - 1, h).map(|(w, _)| w);
-    let full_fit: Vec<Option<Vector3<f64>>> = match &weights {
+    let mut full_fit: Vec<Option<Vector3<f64>>> = match &weights {
         Some(w) => (0..n)
             .map(|f| {
                 full[f].then(|| {
@@ -405,27 +409,27 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
     let rejected = (0..n).filter(|&f| track[f].is_some() && !used[f]).count();
     // Every frame's residual is of the samples as finally used. A used sample's fit with
     // itself follows from the one without (p) as p + a/(1 + a)·(x − p), a the centre weight
-    // of the fit without it (Sherman–Morrison on the normal matrix).
-    let out = (0..n)
-        .map(|f| {
-            if let Some(p) = full_fit[f].filter(|_| full[f]) {
-                return Some(p);
-            }
-            if let (Some(x), Some((p, a))) = (track[f].filter(|_| used[f]), without[f]) {
-                return Some(p + (x - p) * (a / (1.0 + a)));
-            }
+    // of the fit without it (Sherman–Morrison on the normal matrix). Written over the full
+    // windows' fits, each frame's read before it is replaced.
+    for f in 0..n {
+        if full_fit[f].is_some() && full[f] {
+            continue;
+        }
+        full_fit[f] = if let (Some(x), Some((p, a))) = (track[f].filter(|_| used[f]), without[f]) {
+            Some(p + (x - p) * (a / (1.0 + a)))
+        } else {
             match fit_window(f, &used_bits, false) {
                 Some((p, _)) => Some(p),
                 None if used[f] => track[f],
                 None => None,
             }
-        })
-        .collect();
-    (out, rejected)
+        };
+    }
+    (full_fit, rejected)
 }
 
 /// A line segment posed by [`to_capture`]: its index, poses, note and noise.
-type PosedLine = (usize, Vec<Option<Isometry3<f64>>>, String, Noise);
+type PosedLine = (usize, Poses, String, Noise);
 
 /// How a segment is posed.
 enum Shape {
@@ -493,7 +497,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     }
 
     // 1. Left and right swapped back, noise and smoothing.
-    let mut raw = points.positions.clone();
+    let mut raw: Vec<RawTrack> = points.positions.iter().map(|t| Cow::Borrowed(t.as_slice())).collect();
     let swapped = unswap(&mut raw, &mirror_pairs(&points.labels, roles));
     if swapped > 0 {
         notes.push(format!("{swapped} frames of left and right points swapped back (labels crossed over)"));
@@ -536,7 +540,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     let mut joint_point: Vec<Option<usize>> =
         topo.joints.iter().map(|tj| roles.iter().position(|r| *r == Some(PointRole::Joint(tj.name.clone())))).collect();
     let mut shapes: Vec<Option<Shape>> = Vec::with_capacity(topo.segments.len());
-    let mut posed: Vec<Option<Vec<Option<Isometry3<f64>>>>> = vec![None; topo.segments.len()];
+    let mut posed: Vec<Option<Poses>> = vec![None; topo.segments.len()];
     for s in 0..topo.segments.len() {
         let mut ids = on[s].clone();
         ids.sort_unstable();
@@ -606,17 +610,17 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         .into_par_iter()
         .map(|s| {
             let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
-            let raw: Vec<Option<Vector3<f64>>> = (0..nf).map(|f| Some(sm[*b][f]? - sm[*a][f]?)).collect();
-            let mut ls: Vec<f64> = raw.iter().flatten().map(|d| d.norm()).collect();
+            // The direction of frame `f`, found twice rather than kept.
+            let raw = |f: usize| Some(sm[*b][f]? - sm[*a][f]?);
+            let mut ls: Vec<f64> = (0..nf).filter_map(raw).map(|d| d.norm()).collect();
             let mid = ls.len() / 2;
             let len = if ls.is_empty() { 0.0 } else { *ls.select_nth_unstable_by(mid, f64::total_cmp).1 };
             // Markerless bones stretch by a few centimetres; swaps and jumps change them more.
             let tol = 6.0 * (sigma[*a] + sigma[*b]) + 0.02 + 0.1 * len;
             let mut dropped = 0;
-            let d: Vec<Option<Vector3<f64>>> = raw
-                .into_iter()
-                .map(|d| {
-                    let d = d?;
+            let d: Vec<Option<Vector3<f64>>> = (0..nf)
+                .map(|f| {
+                    let d = raw(f)?;
                     if (d.norm() - len).abs() > tol || d.norm() < 1e-6 {
                         dropped += 1;
                         None
@@ -646,7 +650,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
 
     // 3–4. Poses: the clusters' as fitted, then the line segments in waves of those whose
     // parent is posed (a line's roll is held to its parent), each wave's segments side by side.
-    let mut poses: Vec<Option<Vec<Option<Isometry3<f64>>>>> = vec![None; ns];
+    let mut poses: Vec<Option<Poses>> = vec![None; ns];
     let mut noise = vec![Noise::FLOOR; ns];
     for s in 0..ns {
         let o = old(s);
@@ -671,13 +675,10 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
             .filter_map(|&s| {
                 let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
                 let parent = parent_of(s);
-                let parent_rot: Vec<Option<UnitQuaternion<f64>>> = match parent.and_then(|p| poses[p].as_ref()) {
-                    Some(pp) => pp.iter().map(|x| x.map(|x| x.rotation)).collect(),
-                    None => vec![Some(UnitQuaternion::identity()); nf],
-                };
+                let parent_poses = parent.and_then(|p| poses[p].as_ref());
                 let d = lines[s].as_ref().expect("a line segment");
                 let refs = roll_references(&sub, s, &lines, &sigma, &shapes, &old, k_smooth);
-                let (rot, how) = line_rotations(d, &parent_rot, &refs, points.frame_rate);
+                let (rot, how) = line_rotations(d, parent_poses, &refs, points.frame_rate);
                 let what = match (&how, parent) {
                     (Some(from), _) => format!("roll from the plane of {from}"),
                     (None, Some(p)) => format!("roll held to {} (no hinge plane fixes it)", sub.segments[p]),
@@ -703,34 +704,44 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
         }
     }
     notes.extend(line_notes.into_iter().flatten());
-    let poses: Vec<Vec<Option<Isometry3<f64>>>> =
-        poses.into_iter().map(|p| p.expect("every kept segment has a shape, so a pose")).collect();
+    let poses: Vec<Poses> = poses.into_iter().map(|p| p.expect("every kept segment has a shape, so a pose")).collect();
 
     // Chain ends: the end keypoint, or the keypoint of a joint cut away below the segment.
-    for c in &sub.chains {
-        let s = c.end_segment;
-        let o = old(s);
-        let below = topo.child_joints[o]
-            .iter()
-            .filter(|&&j| topo.joints[j].kind != JointType::Free)
-            .find_map(|&j| joint_point[j]);
-        let Some(p) = end_of[o].or(below) else { continue };
-        if let Some(e) = mean_in_frame(&poses[s], &sm[p]) {
+    let ends: Vec<(usize, usize)> = sub
+        .chains
+        .iter()
+        .filter_map(|c| {
+            let s = c.end_segment;
+            let o = old(s);
+            let below = topo.child_joints[o]
+                .iter()
+                .filter(|&&j| topo.joints[j].kind != JointType::Free)
+                .find_map(|&j| joint_point[j]);
+            Some((s, end_of[o].or(below)?))
+        })
+        .collect();
+    // Those ends and the joint centres that keypoints measure, in both segments' frames: each
+    // mean on its own, on all cores.
+    let mean_in = |s: usize, p: usize| mean_in_frame(&poses[s], &sm[p]);
+    let (end_means, known_points): (Vec<Option<Vector3<f64>>>, Vec<Option<super::KnownPoint>>) = rayon::join(
+        || ends.par_iter().map(|&(s, p)| mean_in(s, p)).collect(),
+        || {
+            sub.joints
+                .par_iter()
+                .map(|tj| {
+                    let j = topo.joints.iter().position(|x| x.name == tj.name)?;
+                    let p = joint_point[j]?;
+                    let (a, b) = rayon::join(|| mean_in(tj.parent, p), || mean_in(tj.child, p));
+                    Some((a?, b?))
+                })
+                .collect()
+        },
+    );
+    for (&(s, _), e) in ends.iter().zip(end_means) {
+        if let Some(e) = e {
             sub.end_points[s] = e;
         }
     }
-
-    // Joint centres that keypoints measure, in both segments' frames; joints on all cores.
-    let mean_in = |s: usize, p: usize| mean_in_frame(&poses[s], &sm[p]);
-    let known_points = sub
-        .joints
-        .par_iter()
-        .map(|tj| {
-            let j = topo.joints.iter().position(|x| x.name == tj.name)?;
-            let p = joint_point[j]?;
-            Some((mean_in(tj.parent, p)?, mean_in(tj.child, p)?))
-        })
-        .collect();
 
     let capture = Capture {
         source: points.source.clone(),
@@ -740,7 +751,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
             .segments
             .iter()
             .zip(poses)
-            .map(|(name, poses)| SegmentTrack { name: name.clone(), poses: poses.into() })
+            .map(|(name, poses)| SegmentTrack { name: name.clone(), poses })
             .collect(),
     };
     Ok(PointCapture { capture, topology: sub, noise, known_points, notes })
@@ -750,8 +761,8 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
 /// (by more than 5 mm), else a line between the anchor (or the first) and the farthest point.
 fn shape_of(sm: &[Vec<Option<Vector3<f64>>>], mut ids: Vec<usize>, anchor: Option<usize>) -> Option<Shape> {
     let mean_of = |p: usize| -> Option<Vector3<f64>> {
-        let v: Vec<&Vector3<f64>> = sm[p].iter().flatten().collect();
-        (!v.is_empty()).then(|| v.iter().copied().sum::<Vector3<f64>>() / v.len() as f64)
+        let (sum, n) = sm[p].iter().flatten().fold((Vector3::zeros(), 0usize), |(s, n), x| (s + x, n + 1));
+        (n > 0).then(|| sum / n as f64)
     };
     if ids.len() < 2 {
         return None;
@@ -798,7 +809,7 @@ fn plural_points(n: usize) -> String {
 }
 
 /// The mean of a trajectory in a segment's frame.
-fn mean_in_frame(poses: &[Option<Isometry3<f64>>], track: &[Option<Vector3<f64>>]) -> Option<Vector3<f64>> {
+fn mean_in_frame(poses: &Poses, track: &[Option<Vector3<f64>>]) -> Option<Vector3<f64>> {
     let (mut sum, mut n) = (Vector3::zeros(), 0.0);
     for (pose, x) in poses.iter().zip(track) {
         if let (Some(pose), Some(x)) = (pose, x) {
@@ -814,7 +825,7 @@ fn mean_in_frame(poses: &[Option<Isometry3<f64>>], track: &[Option<Vector3<f64>>
 /// circles nearest `prev` (the previous joint's point; the parent's origin without one). `None`
 /// when the motion is too small to fix it.
 fn functional_point(
-    parent: &[Option<Isometry3<f64>>],
+    parent: &Poses,
     sm: &[Vec<Option<Vector3<f64>>>],
     ids: &[usize],
     kind: JointType,
@@ -826,7 +837,7 @@ fn functional_point(
             parent
                 .iter()
                 .zip(&sm[p])
-                .filter_map(|(pose, x)| Some((pose.as_ref()?.inverse() * Point3::from((*x)?)).coords))
+                .filter_map(|(pose, x)| Some((pose?.inverse() * Point3::from((*x)?)).coords))
                 .collect()
         })
         .collect();
@@ -1026,18 +1037,17 @@ fn cluster_poses(
     layout: &[Vector3<f64>],
     w: &[f64],
     sigma: &[f64],
-) -> Vec<Option<Isometry3<f64>>> {
+) -> Poses {
     let nf = sm[ids[0]].len();
     // Frames on their own, on all cores; each thread reuses its buffers from frame to frame.
+    // Frames 0, every, 2·every, …
     let fit_all = |layout: &[Vector3<f64>], every: usize| -> Vec<Option<Isometry3<f64>>> {
-        (0..nf)
+        (0..nf.div_ceil(every))
             .into_par_iter()
             .map_init(
                 || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
-                |(use_k, l, x, wk), f| {
-                    if f % every != 0 {
-                        return None;
-                    }
+                |(use_k, l, x, wk), i| {
+                    let f = i * every;
                     use_k.clear();
                     use_k.extend((0..ids.len()).filter(|&k| sm[ids[k]][f].is_some()));
                     loop {
@@ -1073,8 +1083,9 @@ fn cluster_poses(
     let every = (nf / 1000).max(1);
     let poses = fit_all(layout, every);
     let mut sums = vec![(Vector3::zeros(), 0.0); ids.len()];
-    for (f, pose) in poses.iter().enumerate().step_by(every) {
+    for (i, pose) in poses.iter().enumerate() {
         let Some(pose) = pose else { continue };
+        let f = i * every;
         for (k, &p) in ids.iter().enumerate() {
             if let Some(x) = sm[p][f] {
                 sums[k].0 += (pose.inverse() * Point3::from(x)).coords;
@@ -1088,26 +1099,41 @@ fn cluster_poses(
             *l = s / *n;
         }
     }
-    fit_all(&refined, 1)
+    fit_all(&refined, 1).into()
 }
 
 /// A hinge plane that fixes a line segment's roll: per frame, the plane's normal and its
-/// weight (inverse variance of the roll it gives, radians⁻²).
-struct RollReference {
+/// weight (inverse variance of the roll it gives, radians⁻²), from the segment's direction
+/// and the other line's, found frame by frame where wanted (no buffer per reference).
+struct RollReference<'a> {
     joint: String,
-    normal: Vec<Option<(Vector3<f64>, f64)>>,
+    me: &'a [Option<Vector3<f64>>],
+    them: &'a [Option<Vector3<f64>>],
+    other_is_parent: bool,
+    /// The sum of both lines' squared noise.
+    s2: f64,
+}
+
+impl RollReference<'_> {
+    /// Frame `f`'s unit normal and weight, where both lines are seen and not parallel.
+    fn normal(&self, f: usize) -> Option<(Vector3<f64>, f64)> {
+        let (a, b) = (self.me[f].as_ref()?, self.them[f].as_ref()?);
+        let n = if self.other_is_parent { b.cross(a) } else { a.cross(b) };
+        let w = n.norm_squared() / (2.0 * self.s2 * (a.norm_squared() + b.norm_squared()));
+        Some((n.try_normalize(1e-12)?, w))
+    }
 }
 
 /// The hinges between segment `s` and other line segments.
-fn roll_references(
+fn roll_references<'a>(
     topo: &Topology,
     s: usize,
-    lines: &[Option<Vec<Option<Vector3<f64>>>>],
+    lines: &'a [Option<Vec<Option<Vector3<f64>>>>],
     sigma: &[f64],
     shapes: &[Option<Shape>],
     old: &dyn Fn(usize) -> usize,
     k_smooth: f64,
-) -> Vec<RollReference> {
+) -> Vec<RollReference<'a>> {
     let Some(me) = &lines[s] else { return Vec::new() };
     let sig = |s: usize| -> f64 {
         match &shapes[old(s)] {
@@ -1129,17 +1155,7 @@ fn roll_references(
         }
         let Some(them) = &lines[other] else { continue };
         let s2 = sig(s).powi(2) + sig(other).powi(2);
-        let normal = me
-            .iter()
-            .zip(them)
-            .map(|(a, b)| {
-                let (a, b) = (a.as_ref()?, b.as_ref()?);
-                let n = if other_is_parent { b.cross(a) } else { a.cross(b) };
-                let w = n.norm_squared() / (2.0 * s2 * (a.norm_squared() + b.norm_squared()));
-                Some((n.try_normalize(1e-12)?, w))
-            })
-            .collect();
-        out.push(RollReference { joint: topo.joints[j].name.clone(), normal });
+        out.push(RollReference { joint: topo.joints[j].name.clone(), me, them, other_is_parent, s2 });
     }
     out
 }
@@ -1157,23 +1173,30 @@ fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
 
 /// The rotation of a line segment in every frame: its Y axis along `d`, held to the parent by
 /// the smallest turn from the segment's mean direction in the parent, then turned about Y by
-/// the roll the hinge planes give. Returns the rotations and the joints whose planes fixed it.
+/// the roll the hinge planes give. `parent` is the parent's poses (the world without one).
+/// Returns the rotations and the joints whose planes fixed it.
 fn line_rotations(
     d: &[Option<Vector3<f64>>],
-    parent: &[Option<UnitQuaternion<f64>>],
+    parent: Option<&Poses>,
     refs: &[RollReference],
     rate: f64,
 ) -> (Vec<Option<UnitQuaternion<f64>>>, Option<String>) {
     let nf = d.len();
-    // Frames on their own are on all cores.
-    let local: Vec<Option<Vector3<f64>>> =
-        (0..nf).into_par_iter().map(|f| Some(parent[f]?.inverse() * d[f]?.try_normalize(1e-12)?)).collect();
-    let mean = local.iter().flatten().sum::<Vector3<f64>>();
+    let parent_rot = |f: usize| -> Option<UnitQuaternion<f64>> {
+        match parent {
+            Some(p) => p.get(f).map(|x| x.rotation),
+            None => Some(UnitQuaternion::identity()),
+        }
+    };
+    // The direction in the parent, found where wanted rather than kept per frame.
+    let local = |f: usize| Some(parent_rot(f)?.inverse() * d[f]?.try_normalize(1e-12)?);
+    let mean = (0..nf).filter_map(local).sum::<Vector3<f64>>();
     let d_ref = mean.try_normalize(1e-9).unwrap_or_else(Vector3::y);
     let q0 = UnitQuaternion::rotation_between(&Vector3::y(), &d_ref)
         .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
-    let base: Vec<Option<UnitQuaternion<f64>>> =
-        (0..nf).into_par_iter().map(|f| Some(parent[f]? * swing(&d_ref, &local[f]?)? * q0)).collect();
+    // Frames on their own are on all cores.
+    let mut base: Vec<Option<UnitQuaternion<f64>>> =
+        (0..nf).into_par_iter().map(|f| Some(parent_rot(f)? * swing(&d_ref, &local(f)?)? * q0)).collect();
     if refs.is_empty() {
         return (base, None);
     }
@@ -1185,7 +1208,7 @@ fn line_rotations(
             (0..nf)
                 .into_par_iter()
                 .map(|f| {
-                    let (n, w) = r.normal[f]?;
+                    let (n, w) = r.normal(f)?;
                     let b = base[f]?.inverse() * n;
                     let r2 = b.x * b.x + b.z * b.z;
                     Some(if r2 > 0.0 {
@@ -1214,39 +1237,35 @@ fn line_rotations(
             if r > 0.0 { (c / r, s / r) } else { (1.0, 0.0) }
         })
         .collect();
-    let (mut zc, mut zs, mut zw) = (vec![0.0; nf], vec![0.0; nf], vec![0.0; nf]);
-    for k in 0..refs.len() {
-        let (co, so) = offset[k];
-        for f in 0..nf {
+    // Prefix sums of the references' weighted doubled angles over the frames (cosine, sine,
+    // weight), so that each frame widens its window until the roll is pinned.
+    let mut prefix = vec![(0.0, 0.0, 0.0); nf + 1];
+    for f in 0..nf {
+        let (mut zc, mut zs, mut zw) = (0.0, 0.0, 0.0);
+        for (k, &(co, so)) in offset.iter().enumerate() {
             if let Some((c, s, w)) = angles[k][f] {
-                zc[f] += w * (c * co + s * so);
-                zs[f] += w * (s * co - c * so);
-                zw[f] += w;
+                zc += w * (c * co + s * so);
+                zs += w * (s * co - c * so);
+                zw += w;
             }
         }
+        let (pc, ps, pw) = prefix[f];
+        prefix[f + 1] = (pc + zc, ps + zs, pw + zw);
     }
-    // Prefix sums, so that each frame widens its window until the roll is pinned.
-    let prefix = |v: &[f64]| -> Vec<f64> {
-        let mut p = vec![0.0; v.len() + 1];
-        for i in 0..v.len() {
-            p[i + 1] = p[i] + v[i];
-        }
-        p
-    };
-    let (pc, ps, pw) = (prefix(&zc), prefix(&zs), prefix(&zw));
+    drop(angles);
     // A weighted mean of the references' doubled angles gives the roll with variance 1/Σw.
     let need = 1.0 / (ROLL_SIGMA_RAD * ROLL_SIGMA_RAD);
     let max_h = ((ROLL_MAX_HALF_S * rate) as usize).max(1);
     // Frames on their own: on all cores.
-    let roll: Vec<Option<f64>> = (0..nf)
+    let mut rolls: Vec<Option<f64>> = (0..nf)
         .into_par_iter()
         .map(|f| {
             let mut h = 0usize;
             loop {
                 let (lo, hi) = (f.saturating_sub(h), (f + h + 1).min(nf));
-                let w = pw[hi] - pw[lo];
+                let w = prefix[hi].2 - prefix[lo].2;
                 if w >= need || h >= max_h {
-                    return (w > 0.0).then(|| 0.5 * (ps[hi] - ps[lo]).atan2(pc[hi] - pc[lo]));
+                    return (w > 0.0).then(|| 0.5 * (prefix[hi].1 - prefix[lo].1).atan2(prefix[hi].0 - prefix[lo].0));
                 }
                 h = if h == 0 { 1 } else { h * 2 };
             }
@@ -1254,9 +1273,8 @@ fn line_rotations(
         .collect();
     // Continuity: the line angle is known up to half turns.
     let mut last: Option<f64> = None;
-    let mut rolls = Vec::with_capacity(nf);
-    for r in roll {
-        let r = match (r, last) {
+    for roll in &mut rolls {
+        let r = match (*roll, last) {
             (Some(r), Some(l)) => Some(r + std::f64::consts::PI * ((l - r) / std::f64::consts::PI).round()),
             (Some(r), None) => Some(r),
             (None, l) => l,
@@ -1264,18 +1282,14 @@ fn line_rotations(
         if r.is_some() {
             last = r;
         }
-        rolls.push(r);
+        *roll = r;
     }
-    let out = (0..nf)
-        .into_par_iter()
-        .map(|f| {
-            base[f]
-                .zip(rolls[f])
-                .map(|(b, r)| b * UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::y()), r))
-        })
-        .collect();
+    // The base turned by its roll, in place.
+    base.par_iter_mut().zip(&rolls).for_each(|(b, r)| {
+        *b = b.zip(*r).map(|(b, r)| b * UnitQuaternion::from_axis_angle(&Unit::new_unchecked(Vector3::y()), r));
+    });
     let names: Vec<&str> = refs.iter().map(|r| r.joint.as_str()).collect();
-    (out, Some(names.join(" and ")))
+    (base, Some(names.join(" and ")))
 }
 
 #[cfg(test)]
