@@ -285,8 +285,23 @@ fn bit_range(bits: &[u64], start: usize, len: usize) -> u64 {
     out & ((1u64 << len) - 1)
 }
 
+/// Buffers of [`smooth`] kept from one trajectory to the next (on one thread): each frame's
+/// distance from its neighbours' fit, that fit where it is not the full window's, and the
+/// frames to look at again.
+#[derive(Default)]
+struct SmoothScratch {
+    resid: Vec<f64>,
+    without: Vec<Option<WindowFit>>,
+    look: Vec<usize>,
+}
+
 /// Smooths a trajectory; returns the smoothed samples and how many were left out as jumps.
-fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<Vector3<f64>>>, usize) {
+fn smooth(
+    track: &[Option<Vector3<f64>>],
+    h: usize,
+    sigma: f64,
+    scratch: &mut SmoothScratch,
+) -> (Vec<Option<Vector3<f64>>>, usize) {
     let n = track.len();
     let cut = 6.0 * sigma + 0.005;
     let mut used: Vec<bool> = track.iter().map(Option::is_some).collect();
@@ -368,12 +383,19 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
     // Each round leaves out the samples farthest from their neighbours' fit, beyond the cut
     // and worst in their window (a jump pulls its neighbours' fits less than its own); only
     // the windows around what a round left out are looked at again.
-    let (mut resid, mut without): (Vec<f64>, Vec<Option<WindowFit>>) =
-        (0..n).map(|f| residual(f, &used, &used_bits, &full)).unzip();
-    let mut look: Vec<usize> = (0..n).collect();
+    let SmoothScratch { resid, without, look } = scratch;
+    resid.clear();
+    without.clear();
+    for f in 0..n {
+        let (r, w) = residual(f, &used, &used_bits, &full);
+        resid.push(r);
+        without.push(w);
+    }
+    look.clear();
+    look.extend(0..n);
     for _ in 0..4 {
         let mut out = Vec::new();
-        for &f in &look {
+        for &f in look.iter() {
             if resid[f] > cut {
                 let (lo, hi) = (f.saturating_sub(h), (f + h).min(n - 1));
                 if (lo..=hi).all(|g| resid[g] <= resid[f]) {
@@ -393,18 +415,20 @@ fn smooth(track: &[Option<Vector3<f64>>], h: usize, sigma: f64) -> (Vec<Option<V
             }
         }
         full = full_windows(&used);
-        look = (0..n).filter(|&g| dirty[g]).collect();
-        for &g in &look {
+        look.clear();
+        look.extend((0..n).filter(|&g| dirty[g]));
+        for &g in look.iter() {
             (resid[g], without[g]) = residual(g, &used, &used_bits, &full);
         }
         // A frame next to a changed window may now be the worst of its own.
         let mut wider = vec![false; n];
-        for &g in &look {
+        for &g in look.iter() {
             for k in g.saturating_sub(h)..=(g + h).min(n - 1) {
                 wider[k] = true;
             }
         }
-        look = (0..n).filter(|&g| wider[g]).collect();
+        look.clear();
+        look.extend((0..n).filter(|&g| wider[g]));
     }
     let rejected = (0..n).filter(|&f| track[f].is_some() && !used[f]).count();
     // Every frame's residual is of the samples as finally used. A used sample's fit with
@@ -507,12 +531,12 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     // Each point on its own: on all cores.
     let smoothed: Vec<(f64, Track3, usize)> = (0..np)
         .into_par_iter()
-        .map(|p| {
+        .map_init(SmoothScratch::default, |scratch, p| {
             if roles[p].is_none() {
                 return (1e-4, vec![None; nf], 0);
             }
             let sigma = point_sigma(&raw[p]);
-            let (s, r) = smooth(&raw[p], h, sigma);
+            let (s, r) = smooth(&raw[p], h, sigma, scratch);
             (sigma, s, r)
         })
         .collect();
@@ -606,7 +630,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
     // Directions of the two-point segments, per frame.
     let ns = sub.segments.len();
     // Each on its own: on all cores.
-    let directions: Vec<Option<(f64, Track3, usize)>> = (0..ns)
+    let directions: Vec<Option<(f64, LineDir, usize)>> = (0..ns)
         .into_par_iter()
         .map(|s| {
             let Some(Shape::Line { a, b }) = &shapes[old(s)] else { return None };
@@ -617,22 +641,12 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
             let len = if ls.is_empty() { 0.0 } else { *ls.select_nth_unstable_by(mid, f64::total_cmp).1 };
             // Markerless bones stretch by a few centimetres; swaps and jumps change them more.
             let tol = 6.0 * (sigma[*a] + sigma[*b]) + 0.02 + 0.1 * len;
-            let mut dropped = 0;
-            let d: Vec<Option<Vector3<f64>>> = (0..nf)
-                .map(|f| {
-                    let d = raw(f)?;
-                    if (d.norm() - len).abs() > tol || d.norm() < 1e-6 {
-                        dropped += 1;
-                        None
-                    } else {
-                        Some(d)
-                    }
-                })
-                .collect();
-            Some((len, d, dropped))
+            let line = LineDir { a: &sm[*a], b: &sm[*b], len, tol };
+            let dropped = (0..nf).filter(|&f| raw(f).is_some() && line.at(f).is_none()).count();
+            Some((len, line, dropped))
         })
         .collect();
-    let mut lines: Vec<Option<Vec<Option<Vector3<f64>>>>> = vec![None; ns];
+    let mut lines: Vec<Option<LineDir>> = vec![None; ns];
     let mut lengths = vec![0.0; ns];
     for (s, found) in directions.into_iter().enumerate() {
         if let Some((len, d, dropped)) = found {
@@ -678,7 +692,7 @@ pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology)
                 let parent_poses = parent.and_then(|p| poses[p].as_ref());
                 let d = lines[s].as_ref().expect("a line segment");
                 let refs = roll_references(&sub, s, &lines, &sigma, &shapes, &old, k_smooth);
-                let (rot, how) = line_rotations(d, parent_poses, &refs, points.frame_rate);
+                let (rot, how) = line_rotations(nf, |f| d.at(f), parent_poses, &refs, points.frame_rate);
                 let what = match (&how, parent) {
                     (Some(from), _) => format!("roll from the plane of {from}"),
                     (None, Some(p)) => format!("roll held to {} (no hinge plane fixes it)", sub.segments[p]),
@@ -1107,8 +1121,8 @@ fn cluster_poses(
 /// and the other line's, found frame by frame where wanted (no buffer per reference).
 struct RollReference<'a> {
     joint: String,
-    me: &'a [Option<Vector3<f64>>],
-    them: &'a [Option<Vector3<f64>>],
+    me: &'a LineDir<'a>,
+    them: &'a LineDir<'a>,
     other_is_parent: bool,
     /// The sum of both lines' squared noise.
     s2: f64,
@@ -1117,10 +1131,29 @@ struct RollReference<'a> {
 impl RollReference<'_> {
     /// Frame `f`'s unit normal and weight, where both lines are seen and not parallel.
     fn normal(&self, f: usize) -> Option<(Vector3<f64>, f64)> {
-        let (a, b) = (self.me[f].as_ref()?, self.them[f].as_ref()?);
-        let n = if self.other_is_parent { b.cross(a) } else { a.cross(b) };
+        let (a, b) = (self.me.at(f)?, self.them.at(f)?);
+        let n = if self.other_is_parent { b.cross(&a) } else { a.cross(&b) };
         let w = n.norm_squared() / (2.0 * self.s2 * (a.norm_squared() + b.norm_squared()));
         Some((n.try_normalize(1e-12)?, w))
+    }
+}
+
+/// A line segment's direction per frame, from its first point to its second, where both are
+/// seen and as far apart as the segment's median length (to `tol`); found where wanted.
+#[derive(Clone)]
+struct LineDir<'a> {
+    a: &'a [Option<Vector3<f64>>],
+    b: &'a [Option<Vector3<f64>>],
+    len: f64,
+    tol: f64,
+}
+
+impl LineDir<'_> {
+    /// Frame `f`'s direction, `None` where a point is unseen or the two are not `len` apart
+    /// (swapped or jumping).
+    fn at(&self, f: usize) -> Option<Vector3<f64>> {
+        let d = self.b[f]? - self.a[f]?;
+        ((d.norm() - self.len).abs() <= self.tol && d.norm() >= 1e-6).then_some(d)
     }
 }
 
@@ -1128,7 +1161,7 @@ impl RollReference<'_> {
 fn roll_references<'a>(
     topo: &Topology,
     s: usize,
-    lines: &'a [Option<Vec<Option<Vector3<f64>>>>],
+    lines: &'a [Option<LineDir<'a>>],
     sigma: &[f64],
     shapes: &[Option<Shape>],
     old: &dyn Fn(usize) -> usize,
@@ -1176,12 +1209,12 @@ fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
 /// the roll the hinge planes give. `parent` is the parent's poses (the world without one).
 /// Returns the rotations and the joints whose planes fixed it.
 fn line_rotations(
-    d: &[Option<Vector3<f64>>],
+    nf: usize,
+    d: impl Fn(usize) -> Option<Vector3<f64>> + Sync,
     parent: Option<&Poses>,
     refs: &[RollReference],
     rate: f64,
 ) -> (Vec<Option<UnitQuaternion<f64>>>, Option<String>) {
-    let nf = d.len();
     let parent_rot = |f: usize| -> Option<UnitQuaternion<f64>> {
         match parent {
             Some(p) => p.get(f).map(|x| x.rotation),
@@ -1189,7 +1222,7 @@ fn line_rotations(
         }
     };
     // The direction in the parent, found where wanted rather than kept per frame.
-    let local = |f: usize| Some(parent_rot(f)?.inverse() * d[f]?.try_normalize(1e-12)?);
+    let local = |f: usize| Some(parent_rot(f)?.inverse() * d(f)?.try_normalize(1e-12)?);
     let mean = (0..nf).filter_map(local).sum::<Vector3<f64>>();
     let d_ref = mean.try_normalize(1e-9).unwrap_or_else(Vector3::y);
     let q0 = UnitQuaternion::rotation_between(&Vector3::y(), &d_ref)
@@ -1202,57 +1235,59 @@ fn line_rotations(
     }
     // Each reference as a doubled angle about Y in the base frame (lines: sign-free), weighted,
     // kept as its cosine and sine: (cos 2θ, sin 2θ, w) for θ = atan2(−z, x).
-    let angles: Vec<Vec<Option<(f64, f64, f64)>>> = refs
-        .iter()
-        .map(|r| {
-            (0..nf)
-                .into_par_iter()
-                .map(|f| {
-                    let (n, w) = r.normal(f)?;
-                    let b = base[f]?.inverse() * n;
-                    let r2 = b.x * b.x + b.z * b.z;
-                    Some(if r2 > 0.0 {
-                        ((b.x * b.x - b.z * b.z) / r2, -2.0 * b.x * b.z / r2, w)
-                    } else {
-                        (1.0, 0.0, w)
-                    })
-                })
-                .collect()
-        })
-        .collect();
-    let total = |k: usize| angles[k].iter().flatten().map(|(_, _, w)| w).sum::<f64>();
-    let k0 = (0..refs.len()).max_by(|&a, &b| total(a).total_cmp(&total(b))).expect("non-empty");
-    // Constant offsets between references, as doubled angles (cosine, sine).
-    let offset: Vec<(f64, f64)> = (0..refs.len())
-        .map(|k| {
-            let (mut c, mut s) = (0.0, 0.0);
-            for f in 0..nf {
-                if let (Some((ca, sa, wa)), Some((cb, sb, wb))) = (angles[k][f], angles[k0][f]) {
-                    let w = (wa * wb).sqrt();
-                    c += w * (ca * cb + sa * sb);
-                    s += w * (sa * cb - ca * sb);
+    let angle = |r: &RollReference, f: usize| -> Option<(f64, f64, f64)> {
+        let (n, w) = r.normal(f)?;
+        let b = base[f]?.inverse() * n;
+        let r2 = b.x * b.x + b.z * b.z;
+        Some(if r2 > 0.0 { ((b.x * b.x - b.z * b.z) / r2, -2.0 * b.x * b.z / r2, w) } else { (1.0, 0.0, w) })
+    };
+    // Constant offsets between references, as doubled angles (cosine, sine), to the one of
+    // most weight; a lone reference's is none. Several are kept per frame for that.
+    let (angles, offset): (Vec<Vec<Option<(f64, f64, f64)>>>, Vec<(f64, f64)>) = if refs.len() == 1 {
+        (Vec::new(), vec![(1.0, 0.0)])
+    } else {
+        let angles: Vec<Vec<Option<(f64, f64, f64)>>> =
+            refs.iter().map(|r| (0..nf).into_par_iter().map(|f| angle(r, f)).collect()).collect();
+        let total = |k: usize| angles[k].iter().flatten().map(|(_, _, w)| w).sum::<f64>();
+        let k0 = (0..refs.len()).max_by(|&a, &b| total(a).total_cmp(&total(b))).expect("non-empty");
+        let offset = (0..refs.len())
+            .map(|k| {
+                let (mut c, mut s) = (0.0, 0.0);
+                for f in 0..nf {
+                    if let (Some((ca, sa, wa)), Some((cb, sb, wb))) = (angles[k][f], angles[k0][f]) {
+                        let w = (wa * wb).sqrt();
+                        c += w * (ca * cb + sa * sb);
+                        s += w * (sa * cb - ca * sb);
+                    }
                 }
-            }
-            let r = c.hypot(s);
-            if r > 0.0 { (c / r, s / r) } else { (1.0, 0.0) }
-        })
-        .collect();
-    // Prefix sums of the references' weighted doubled angles over the frames (cosine, sine,
-    // weight), so that each frame widens its window until the roll is pinned.
+                let r = c.hypot(s);
+                if r > 0.0 { (c / r, s / r) } else { (1.0, 0.0) }
+            })
+            .collect();
+        (angles, offset)
+    };
+    // Per frame the references' weighted doubled angles summed (cosine, sine, weight), each
+    // frame on its own on all cores, then prefix sums of them over the frames, so that each
+    // frame widens its window until the roll is pinned.
     let mut prefix = vec![(0.0, 0.0, 0.0); nf + 1];
-    for f in 0..nf {
+    prefix[1..].par_iter_mut().enumerate().for_each(|(f, z)| {
         let (mut zc, mut zs, mut zw) = (0.0, 0.0, 0.0);
         for (k, &(co, so)) in offset.iter().enumerate() {
-            if let Some((c, s, w)) = angles[k][f] {
+            let a = if angles.is_empty() { angle(&refs[k], f) } else { angles[k][f] };
+            if let Some((c, s, w)) = a {
                 zc += w * (c * co + s * so);
                 zs += w * (s * co - c * so);
                 zw += w;
             }
         }
+        *z = (zc, zs, zw);
+    });
+    drop(angles);
+    for f in 0..nf {
         let (pc, ps, pw) = prefix[f];
+        let (zc, zs, zw) = prefix[f + 1];
         prefix[f + 1] = (pc + zc, ps + zs, pw + zw);
     }
-    drop(angles);
     // A weighted mean of the references' doubled angles gives the roll with variance 1/Σw.
     let need = 1.0 / (ROLL_SIGMA_RAD * ROLL_SIGMA_RAD);
     let max_h = ((ROLL_MAX_HALF_S * rate) as usize).max(1);
@@ -1346,7 +1381,7 @@ mod tests {
         track[50] = Some(truth(50) + Vector3::new(0.08, 0.0, 0.0));
         track[100] = None;
         track[101] = None;
-        let (s, rejected) = smooth(&track, 4, 1e-4);
+        let (s, rejected) = smooth(&track, 4, 1e-4, &mut SmoothScratch::default());
         assert_eq!(rejected, 1);
         assert!((s[50].unwrap() - truth(50)).norm() < 1e-4);
         assert!((s[100].unwrap() - truth(100)).norm() < 1e-4);
