@@ -1193,6 +1193,9 @@ fn roll_references<'a>(
     out
 }
 
+/// A hinge plane's doubled roll angle in a frame, (cos 2θ, sin 2θ, weight), where it is seen.
+type RollAngle = Option<(f64, f64, f64)>;
+
 /// The smallest rotation taking unit vector `a` onto unit vector `b`; `None` when they are
 /// opposite.
 fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Option<UnitQuaternion<f64>> {
@@ -1235,7 +1238,7 @@ fn line_rotations(
     }
     // Each reference as a doubled angle about Y in the base frame (lines: sign-free), weighted,
     // kept as its cosine and sine: (cos 2θ, sin 2θ, w) for θ = atan2(−z, x).
-    let angle = |r: &RollReference, f: usize| -> Option<(f64, f64, f64)> {
+    let angle = |r: &RollReference, f: usize| -> RollAngle {
         let (n, w) = r.normal(f)?;
         let b = base[f]?.inverse() * n;
         let r2 = b.x * b.x + b.z * b.z;
@@ -1243,10 +1246,10 @@ fn line_rotations(
     };
     // Constant offsets between references, as doubled angles (cosine, sine), to the one of
     // most weight; a lone reference's is none. Several are kept per frame for that.
-    let (angles, offset): (Vec<Vec<Option<(f64, f64, f64)>>>, Vec<(f64, f64)>) = if refs.len() == 1 {
+    let (angles, offset): (Vec<Vec<RollAngle>>, Vec<(f64, f64)>) = if refs.len() == 1 {
         (Vec::new(), vec![(1.0, 0.0)])
     } else {
-        let angles: Vec<Vec<Option<(f64, f64, f64)>>> =
+        let angles: Vec<Vec<RollAngle>> =
             refs.iter().map(|r| (0..nf).into_par_iter().map(|f| angle(r, f)).collect()).collect();
         let total = |k: usize| angles[k].iter().flatten().map(|(_, _, w)| w).sum::<f64>();
         let k0 = (0..refs.len()).max_by(|&a, &b| total(a).total_cmp(&total(b))).expect("non-empty");
