@@ -291,6 +291,9 @@ pub struct FrameSolver<'a> {
     joint_close: Vec<f64>,
     root_close: f64,
     root_near: f64,
+    /// Near-exact data (a BVH's, see [`near_exact`](Self::near_exact)): a prediction must
+    /// also stay within a few times the frame before's fit of the measurement.
+    exact: bool,
     /// The gradient over the layout's variables.
     g: Vec<f64>,
     poses: Vec<Isometry3<f64>>,
@@ -338,7 +341,7 @@ pub struct FrameSolver<'a> {
     /// Every segment used, for [`exact_state`](Self::exact_state).
     all_used: Vec<bool>,
     /// Whether a fit may start from the factored normal matrix of the fit before (see
-    /// [`reuse_factors`](Self::reuse_factors)).
+    /// [`near_exact`](Self::near_exact)).
     reuse: bool,
     /// The factored matrix can be reused: built at the least damping, for `factor_used`.
     factor_valid: bool,
@@ -353,7 +356,7 @@ pub struct FrameSolver<'a> {
 }
 
 /// Fits in a row that may start from one factored normal matrix (see
-/// [`FrameSolver::reuse_factors`]).
+/// [`FrameSolver::near_exact`]).
 const REUSE_MAX_AGE: usize = 8;
 
 /// A closed-form state within this of every measured segment (metres, radians; on every
@@ -462,6 +465,7 @@ impl<'a> FrameSolver<'a> {
             joint_close,
             root_close,
             root_near,
+            exact: false,
             g: vec![0.0; n],
             poses: vec![Isometry3::identity(); ns],
             seg_cost: vec![0.0; ns],
@@ -499,14 +503,22 @@ impl<'a> FrameSolver<'a> {
         }
     }
 
-    /// Lets each fit start from the factored normal matrix of the fit before, where that was
-    /// built for the same used segments at the least damping and no more than
-    /// [`REUSE_MAX_AGE`] fits ago: for consecutive frames of one capture, whose poses differ
-    /// little. The gradient is still each frame's own, so a fit ends at the same optimum; the
-    /// older matrix only slows its convergence slightly (a step that makes things worse builds
-    /// a fresh one, as in any fit, and so does a fit that needed more than two steps).
-    pub fn reuse_factors(&mut self, reuse: bool) {
-        self.reuse = reuse;
+    /// For near-exact data whose frames are the joints' own (a BVH's), fitted frame after
+    /// frame of one capture:
+    /// - each fit may start from the factored normal matrix of the fit before, where that was
+    ///   built for the same used segments at the least damping and no more than
+    ///   [`REUSE_MAX_AGE`] fits ago. The gradient is still each frame's own, so a fit ends at
+    ///   the same optimum; the older matrix only slows its convergence slightly (a step that
+    ///   makes things worse builds a fresh one, as in any fit, and so does a fit that needed
+    ///   more than two steps);
+    /// - a prediction from the frames before is taken as the start only within a few times
+    ///   the frame before's fit of the measurement, which on such data is the better start.
+    ///
+    /// On noisy measurements both cost more steps than they save (the pose bench's solve took
+    /// 12 % more instructions), so they are off unless asked for.
+    pub fn near_exact(&mut self, exact: bool) {
+        self.exact = exact;
+        self.reuse = exact;
         self.factor_valid = false;
     }
 
@@ -692,8 +704,10 @@ impl<'a> FrameSolver<'a> {
     /// [`factor`](Self::factor), noting the used segments it was built for.
     fn factor_fresh(&mut self, damping: f64, used: &[bool]) {
         self.factor(damping);
-        self.factor_used.copy_from_slice(used);
-        self.factor_age = 0;
+        if self.reuse {
+            self.factor_used.copy_from_slice(used);
+            self.factor_age = 0;
+        }
     }
 
     /// Factors the normal matrix of the last `linearize` with `hessian`, its joint
@@ -1037,8 +1051,13 @@ impl<'a> FrameSolver<'a> {
             // Where the frame before fitted both segments more closely than the tolerance
             // (near-exact data, a BVH's), a prediction off the measured rotation by more than
             // five times that fit's errors is a worse start than the measurement itself.
-            let fitted = self.seg_err[joint.parent].1.hypot(self.seg_err[joint.child].1);
-            let cos_half_tol = self.joint_close[j].max((2.5 * fitted).min(1.0).cos());
+            // On noisy data the fit's errors are the noise, and the tolerance above stands.
+            let cos_half_tol = if self.exact {
+                let fitted = self.seg_err[joint.parent].1.hypot(self.seg_err[joint.child].1);
+                self.joint_close[j].max((2.5 * fitted).min(1.0).cos())
+            } else {
+                self.joint_close[j]
+            };
             let close = |q: &UnitQuaternion<f64>| q.quaternion().dot(rel.quaternion()).abs() > cos_half_tol;
             match &self.geom[j].kind {
                 JointKind::Spherical => {
@@ -1078,10 +1097,14 @@ impl<'a> FrameSolver<'a> {
                 let r = held.root.rotation * b.root.rotation.inverse() * held.root.rotation;
                 // As for the joints: no further off the measurement than five times the fit
                 // of the frame before allows.
-                let (fit_t, fit_r) = self.seg_err[0];
-                let close = self.root_close.max((2.5 * fit_r).min(1.0).cos());
+                let (close, far) = if self.exact {
+                    let (fit_t, fit_r) = self.seg_err[0];
+                    (self.root_close.max((2.5 * fit_r).min(1.0).cos()), self.root_near.min(5.0 * fit_t))
+                } else {
+                    (self.root_close, self.root_near)
+                };
                 let near = r.quaternion().dot(st.root.rotation.quaternion()).abs() > close;
-                if (t - st.root.translation.vector).norm() < self.root_near.min(5.0 * fit_t) && near {
+                if (t - st.root.translation.vector).norm() < far && near {
                     st.root = Isometry3::from_parts(Translation3::from(t), r);
                 }
             }

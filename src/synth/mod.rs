@@ -337,8 +337,16 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
     }
     let flagged = joint_flags(&fits, nf);
     let jumps = jump_flags(&meas, &flagged, topo.joints.len());
-    let input =
-        FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1, progress: None };
+    let exact = opts.frames_at_joints;
+    let input = FrameInput {
+        meas: &meas,
+        noise: &noise,
+        flagged: &flagged,
+        jumps: &jumps,
+        frame_step: 1,
+        progress: None,
+        exact,
+    };
     // A BVH's segment frames are its joints' own frames, known to the sample: refining them
     // through a model that cannot follow it (spines of several joints, 3-DOF elbows) would
     // only move them. Refinement is for noisy marker and tracker frames.
@@ -346,7 +354,8 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         refine::refine_points(topo, &mut geom, &fits, &input, REFINE_FRAMES, REFINE_ROUNDS);
     }
     let progress = opts.progress.as_ref().map(|p| &*p.0 as &(dyn Fn(u64) + Sync));
-    let input = FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1, progress };
+    let input =
+        FrameInput { meas: &meas, noise: &noise, flagged: &flagged, jumps: &jumps, frame_step: 1, progress, exact };
     let mut motion = solve_frames(topo, &geom, &input);
 
     // Segment fit statistics and warnings on gaps and outliers.
@@ -633,6 +642,10 @@ pub(crate) struct FrameInput<'a> {
     pub frame_step: usize,
     /// Told the number of frames solved so far.
     pub progress: Option<&'a (dyn Fn(u64) + Sync)>,
+    /// The measured frames are the joints' own and near-exact (a BVH's): the first pass may
+    /// then start fits from the measurement and reuse factored matrices (see
+    /// [`frames::FrameSolver::near_exact`]).
+    pub exact: bool,
 }
 
 /// `jumps[f * segments + s]`: segment s's sample jumps away from its neighbours in frame f,
@@ -661,7 +674,7 @@ fn store_frame(motion: &mut frames::Motion, f: usize, st: &FrameState, used: &[b
 
 /// Solves every frame over the whole tree, leaves out glitches, fills what no segment shows.
 pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &FrameInput) -> frames::Motion {
-    let FrameInput { meas, noise, flagged, jumps, frame_step, progress } = *input;
+    let FrameInput { meas, noise, flagged, jumps, frame_step, progress, exact } = *input;
     let nf = meas[0].len();
     let ns = topo.segments.len();
     let nj = topo.joints.len();
@@ -678,6 +691,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
             jumps: &jumps[range.start * ns..range.end * ns],
             frame_step,
             progress: None,
+            exact,
         };
         first_pass(topo, geom, &part, progress.map(|tell| (tell, &solved)))
     };
@@ -801,8 +815,9 @@ fn first_pass(
     let nj = topo.joints.len();
     let mut motion = frames::Motion::unsolved(geom, ns, nf);
     let mut solver = FrameSolver::new(topo, geom, noise);
-    // Consecutive frames: each fit may start from the normal matrix of the one before.
-    solver.reuse_factors(true);
+    // Consecutive frames of near-exact data: each fit may start from the normal matrix of the
+    // one before, and from the measurement rather than a prediction that strays from it.
+    solver.near_exact(input.exact);
     let mut held = first_state(topo, geom, meas);
     let mut held2 = held.clone();
     let mut st = held.clone();

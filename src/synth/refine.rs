@@ -87,6 +87,7 @@ pub(crate) fn refine_points(
         jumps: &sub_jumps,
         frame_step: stride,
         progress: None,
+        exact: input.exact,
     };
     let mut motion: Option<super::frames::Motion> = None;
     for _ in 0..rounds {
