@@ -11,6 +11,9 @@
 //! cargo bench --bench ratios             # both tables
 //! cargo bench --bench ratios -- points   # only rows whose name contains "points"
 //! ```
+//!
+//! Run by `cargo test --all-targets` (without `--bench`), each pair is solved once, as a check
+//! that every input still solves, and no figures are printed.
 
 #[path = "common/mod.rs"]
 mod common;
@@ -24,8 +27,13 @@ const MAX_ROUNDS: usize = 301;
 
 fn main() {
     // `cargo bench` passes `--bench`; any other argument filters the rows by name.
-    let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
-    let wanted = |name: &str| filter.as_deref().is_none_or(|f| name.contains(f));
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if !args.iter().any(|a| a == "--bench") {
+        check_once();
+        return;
+    }
+    let filter: Option<&String> = args.iter().find(|a| !a.starts_with('-'));
+    let wanted = |name: &str| filter.is_none_or(|f| name.contains(f.as_str()));
 
     if wanted("points_vs_poses_10k") {
         let inputs = common::points_inputs();
@@ -61,6 +69,23 @@ fn main() {
         ratios[ratios.len() - 1],
         ratios[ratios.len() / 2]
     );
+}
+
+/// Without `--bench` (under `cargo test`): every pair solved once, no timing.
+fn check_once() {
+    let inputs = common::points_inputs();
+    common::solve_keypoints(&inputs);
+    common::solve_poses(&inputs);
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let (trc, json) = common::write_points_files(&inputs, dir.path());
+    common::solve_keypoints_file(&trc, &inputs.topology);
+    common::solve_poses_file(&json);
+    let files: Vec<_> = common::bvh_corpus().into_iter().filter(|f| f.humanoid).collect();
+    for f in &files {
+        common::solve_bvh(&f.path, "auto");
+        common::solve_bvh(&f.path, "human-pelvis");
+    }
+    println!("ratios: every pair solved once ({} humanoids); `cargo bench --bench ratios` times them", files.len());
 }
 
 /// Runs `a` and `b` in alternation (a b b a ...) after one warm-up each, for at least
