@@ -291,8 +291,9 @@ pub struct FrameSolver<'a> {
     joint_close: Vec<f64>,
     root_close: f64,
     root_near: f64,
-    /// Near-exact data (a BVH's, see [`near_exact`](Self::near_exact)): a prediction must
-    /// also stay within a few times the frame before's fit of the measurement.
+    /// Near-exact data (a BVH's, see [`near_exact`](Self::near_exact)): a fit may start from
+    /// the factored normal matrix of the fit before, and a prediction must also stay within a
+    /// few times the frame before's fit of the measurement.
     exact: bool,
     /// The gradient over the layout's variables.
     g: Vec<f64>,
@@ -340,9 +341,6 @@ pub struct FrameSolver<'a> {
     converged_remaining: f64,
     /// Every segment used, for [`exact_state`](Self::exact_state).
     all_used: Vec<bool>,
-    /// Whether a fit may start from the factored normal matrix of the fit before (see
-    /// [`near_exact`](Self::near_exact)).
-    reuse: bool,
     /// The factored matrix can be reused: built at the least damping, for `factor_used`.
     factor_valid: bool,
     factor_used: Vec<bool>,
@@ -493,7 +491,6 @@ impl<'a> FrameSolver<'a> {
             y: vec![Vector3::zeros(); nj],
             converged_remaining: CONVERGED_REMAINING.max(CONVERGED_NOISE_FRACTION * smallest_noise(noise)),
             all_used: vec![true; ns],
-            reuse: false,
             factor_valid: false,
             factor_used: vec![false; ns],
             factor_age: 0,
@@ -518,7 +515,6 @@ impl<'a> FrameSolver<'a> {
     /// 12 % more instructions), so they are off unless asked for.
     pub fn near_exact(&mut self, exact: bool) {
         self.exact = exact;
-        self.reuse = exact;
         self.factor_valid = false;
     }
 
@@ -704,7 +700,7 @@ impl<'a> FrameSolver<'a> {
     /// [`factor`](Self::factor), noting the used segments it was built for.
     fn factor_fresh(&mut self, damping: f64, used: &[bool]) {
         self.factor(damping);
-        if self.reuse {
+        if self.exact {
             self.factor_used.copy_from_slice(used);
             self.factor_age = 0;
         }
@@ -901,7 +897,7 @@ impl<'a> FrameSolver<'a> {
         let mut damping = LEAST_DAMPING;
         self.forward(st);
         self.fits += 1;
-        let reuse = self.reuse
+        let reuse = self.exact
             && self.factor_valid
             && self.fits >= self.reuse_next
             && self.factor_age < REUSE_MAX_AGE
