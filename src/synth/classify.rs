@@ -29,9 +29,13 @@ pub fn tolerance_deg(parent: Noise, child: Noise) -> f64 {
     (3.0 * 3f64.sqrt() * per_axis).to_degrees().max(MIN_TOLERANCE_DEG)
 }
 
-/// A joint turns by less than this in every frame (radians) only by rounding: its child is
-/// carried rigidly by its parent.
-const RIGID_RAD: f64 = 1e-9;
+/// A joint whose child turns by less than this from its first measured frame's rotation in
+/// every frame (radians, 0.2″: a BVH's six decimals of a degree round to less) is carried
+/// rigidly by its parent, up to rounding. Its child's rotation noise is taken as its
+/// parent's, without an estimate of its own: the fourth differences of the two rotations
+/// differ by at most 20 times this, so the two estimates (their median over 5.6) by at most
+/// 4·10⁻⁶ rad, less than the estimate's floor ([`super::noise::MIN_ROTATION_RAD`]).
+const RIGID_RAD: f64 = 1e-6;
 
 /// The topology with each joint's type synthesized from the measured poses (`meas`, in
 /// topology order), each joint's figures, and each segment's rotation noise where it was
@@ -40,9 +44,9 @@ pub struct Synthesized {
     pub topology: Topology,
     pub choices: Vec<Option<TypeChoice>>,
     /// Per segment, the rotation noise in radians (given, or estimated: a joint's type needs
-    /// no more). `None` for a segment carried rigidly by its parent: it turns with it, so
-    /// its rotation noise is its parent's.
-    pub rotation_noise: Vec<Option<f64>>,
+    /// no more). A segment carried rigidly by its parent turns with it: its rotation noise
+    /// is its parent's.
+    pub rotation_noise: Vec<f64>,
 }
 
 /// Synthesizes the type of every joint of `topo`. `noise` is the segments' noise when known;
@@ -60,18 +64,22 @@ pub fn synthesize(
             _ => None,
         })
     };
+    // Per segment, whether its parent joint carries it rigidly (the root: no).
+    let rigid: Vec<bool> = (0..topo.segments.len())
+        .into_par_iter()
+        .map(|s| {
+            topo.parent_joint[s].is_some_and(|j| {
+                let mut turns = relative(j);
+                let first = turns.next().map(|q| q.inverse());
+                first.is_some_and(|q0| turns.all(|q| (q0 * q).imag().norm() < 0.5 * RIGID_RAD))
+            })
+        })
+        .collect();
     let estimated: Vec<Option<f64>> = match noise {
         Some(n) => n.iter().map(|n| Some(n.rotation_rad)).collect(),
         None => (0..topo.segments.len())
             .into_par_iter()
-            .map(|s| {
-                let rigid = topo.parent_joint[s].is_some_and(|j| {
-                    let mut turns = relative(j);
-                    let first = turns.next().map(|q| q.inverse());
-                    first.is_some_and(|q0| turns.all(|q| (q0 * q).imag().norm() < 0.5 * RIGID_RAD))
-                });
-                (!rigid).then(|| super::noise::estimate_rotation(meas[s]))
-            })
+            .map(|s| (!rigid[s]).then(|| super::noise::estimate_rotation(meas[s])))
             .collect(),
     };
     let mut rotation_noise = vec![0.0; topo.segments.len()];
@@ -92,6 +100,11 @@ pub fn synthesize(
             }
             let at = |s: usize| Noise { translation_m: 0.0, rotation_rad: rotation_noise[s] };
             let tolerance = tolerance_deg_given.unwrap_or_else(|| tolerance_deg(at(tj.parent), at(tj.child)));
+            if rigid[tj.child]
+                && let Some(still) = classify_rigid(relative(j), tolerance)
+            {
+                return Some(still);
+            }
             Some(classify(&relative(j).collect::<Vec<_>>(), tolerance))
         })
         .collect();
@@ -103,7 +116,7 @@ pub fn synthesize(
         }
         choices.push(typed.map(|(_, choice)| choice));
     }
-    Synthesized { topology, choices, rotation_noise: estimated }
+    Synthesized { topology, choices, rotation_noise }
 }
 
 /// The type the relative rotations of a joint (child in parent, one per measured frame) call
@@ -161,6 +174,40 @@ pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointT
     (kind, choice)
 }
 
+/// [`classify`] of a joint that turns by less than [`RIGID_RAD`] from its first frame: its
+/// type, `fixed`, and its figures, from the same definitions taken to the small angles there
+/// (to a relative 10⁻⁹ and better). Each turn from the mean is 2·atan(|v|/w) to within the
+/// rounding (the series to t³), and the off-axis RMS, the turn left by the best hinge, is
+/// 2·√((tr S − λ_max(S))/n) of the turns' scatter S = Σ v·vᵀ. `None` where the tolerance is
+/// below the turning (a given one of under 10⁻⁴°): then [`classify`] decides.
+fn classify_rigid(
+    relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone,
+    tolerance_deg: f64,
+) -> Option<(JointType, TypeChoice)> {
+    let mean = mean_rotation(relative.clone()).inverse();
+    let (mut angle2, mut scatter, mut n) = (0.0, Matrix3::zeros(), 0usize);
+    for q in relative {
+        let d = (q * mean).into_inner();
+        let (w, v) = if d.w < 0.0 { (-d.w, -d.imag()) } else { (d.w, d.imag()) };
+        let t = v.norm() / w;
+        let angle = 2.0 * t * (1.0 - t * t / 3.0);
+        angle2 += angle * angle;
+        scatter += v * v.transpose();
+        n += 1;
+    }
+    if n == 0 {
+        return None;
+    }
+    let rotation_rms = (angle2 / n as f64).sqrt();
+    let left = (scatter.trace() - scatter.symmetric_eigenvalues().max()).max(0.0);
+    let choice = TypeChoice {
+        rotation_rms_deg: rotation_rms.to_degrees(),
+        off_axis_rms_deg: (2.0 * (left / n as f64).sqrt()).to_degrees(),
+        tolerance_deg,
+    };
+    (choice.rotation_rms_deg <= tolerance_deg).then_some((JointType::Fixed, choice))
+}
+
 fn rms(x: impl Iterator<Item = f64>) -> f64 {
     let (mut s, mut n) = (0.0, 0usize);
     for v in x {
@@ -215,5 +262,29 @@ mod tests {
         assert_eq!(k, JointType::Spherical, "{c:?}");
         // Given a looser tolerance, the wobbling joint is a hinge.
         assert_eq!(classify(&wobble, 2.0).0, JointType::Revolute);
+    }
+
+    #[test]
+    fn a_rigid_joint_gets_the_figures_of_the_full_test() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let zero = UnitQuaternion::from_euler_angles(-0.7, 0.4, 2.0);
+        // Rounding-sized turns: within RIGID_RAD of the first frame, one axis dominant.
+        let axis = Vector3::new(0.3, -0.8, 0.5).normalize();
+        let turns: Vec<_> = (0..40)
+            .map(|f| {
+                let w = axis * (2e-7 * (f as f64 * 0.3).sin())
+                    + Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0) * 3e-8);
+                UnitQuaternion::from_scaled_axis(w) * zero
+            })
+            .collect();
+        let (kind, full) = classify(&turns, MIN_TOLERANCE_DEG);
+        let (k, fast) = classify_rigid(turns.iter().copied(), MIN_TOLERANCE_DEG).expect("rigid");
+        assert_eq!((kind, k), (JointType::Fixed, JointType::Fixed));
+        assert!(full.off_axis_rms_deg > 0.05 * full.rotation_rms_deg, "{full:?}");
+        for (a, b) in [(fast.rotation_rms_deg, full.rotation_rms_deg), (fast.off_axis_rms_deg, full.off_axis_rms_deg)] {
+            assert!((a / b - 1.0).abs() < 1e-9, "{fast:?} against {full:?}");
+        }
+        // A tolerance below the turning leaves the choice to the full test.
+        assert!(classify_rigid(turns.iter().copied(), 1e-9).is_none());
     }
 }

@@ -205,10 +205,11 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
     let (topo, noise): (&Topology, Vec<Noise>) = if opts.synthesize_types {
         let typed = classify::synthesize(topo, &meas, given_noise, opts.hinge_tolerance_deg);
         // The rest of a segment's noise, where the frame fit needs it.
-        let noise_of = |s: usize| match (given_noise, typed.rotation_noise[s]) {
-            (Some(n), _) => n[s],
-            (None, Some(r)) => Noise { translation_m: noise::estimate_translation(meas[s]), rotation_rad: r },
-            (None, None) => noise::estimate(meas[s]),
+        let noise_of = |s: usize| match given_noise {
+            Some(n) => n[s],
+            None => {
+                Noise { translation_m: noise::estimate_translation(meas[s]), rotation_rad: typed.rotation_noise[s] }
+            }
         };
         choices = typed.choices;
         synthesized = typed.topology;
