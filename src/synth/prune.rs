@@ -41,7 +41,8 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
     let reduced = sk.topology.clone();
     let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let seg_of = |name: &str| full_segment[name];
-    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| capture.segment(n).map(|t| &t.poses)).collect();
+    let by_name: HashMap<&str, &Poses> = capture.segments.iter().map(|t| (t.name.as_str(), &t.poses)).collect();
+    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| by_name.get(n.as_str()).copied()).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
     let reduced_joint: HashMap<&str, usize> =
@@ -60,7 +61,7 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
             joints.push(sj);
             continue;
         }
-        let (mut frames, mut relative) = (Vec::new(), Vec::new());
+        let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
         for f in 0..nf {
             if let (Some(p), Some(c)) = (pose(tj.parent, f), pose(tj.child, f)) {
                 frames.push(f);
@@ -100,12 +101,24 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
         reduced.segments.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
     let left_out: Vec<usize> =
         (0..full.segments.len()).filter(|&s| !reduced_segment.contains_key(full.segments[s].as_str())).collect();
-    // Their poses come from their parents' alone: the forward kinematics of each frame is
-    // taken only as far as the left-out segments and the segments above them (parents come
-    // before children, as in `Skeleton::segment_poses`, whose poses these are).
+    // Their poses come from their parents' alone, and their parents' poses are constant in
+    // the nearest kept segment above them (their joints are fixed): each is that segment's
+    // pose times a constant offset. The forward kinematics of each frame is taken only over
+    // the kept segments above a left-out one (parents come before children, as in
+    // `Skeleton::segment_poses`, whose poses these are up to rounding).
+    let mut anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>> = vec![None; full.segments.len()];
+    for &s in &left_out {
+        let j = full.parent_joint[s].expect("a left-out segment has a parent joint");
+        let p = full.joints[j].parent;
+        let rel = out.joints[j].relative_pose(0);
+        anchor[s] = Some(match anchor[p] {
+            Some((a, offset)) => (a, offset * rel),
+            None => (p, rel),
+        });
+    }
     let mut needed = vec![false; full.segments.len()];
     for &s in &left_out {
-        let mut at = s;
+        let Some((mut at, _)) = anchor[s] else { continue };
         while !needed[at] {
             needed[at] = true;
             match full.parent_joint[at] {
@@ -124,9 +137,10 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
             poses[j.child] = poses[j.parent] * j.relative_pose(f);
         }
         for &s in &left_out {
-            if let Some(m) = pose(s, f) {
-                let dp = (poses[s].translation.vector - m.translation.vector).norm();
-                let dr = poses[s].rotation.angle_to(&m.rotation);
+            if let (Some(m), Some((a, offset))) = (pose(s, f), &anchor[s]) {
+                let at = poses[*a] * offset;
+                let dp = (at.translation.vector - m.translation.vector).norm();
+                let dr = at.rotation.angle_to(&m.rotation);
                 sums[s].0 += dp * dp;
                 sums[s].1 += dr * dr;
                 sums[s].2 += 1;
