@@ -181,6 +181,17 @@ impl Capture {
     pub fn segment(&self, name: &str) -> Option<&SegmentTrack> {
         self.segments.iter().find(|s| s.name == name)
     }
+
+    /// [`segment`](Self::segment) for many names: a lookup built once (a BVH rig may have
+    /// hundreds of segments), finding the first segment of each name as `segment` does.
+    pub fn segment_finder<'a>(&'a self) -> impl Fn(&str) -> Option<&'a SegmentTrack> + Sync + 'a {
+        let mut by_name: std::collections::HashMap<&str, &SegmentTrack> =
+            std::collections::HashMap::with_capacity(self.segments.len());
+        for s in &self.segments {
+            by_name.entry(s.name.as_str()).or_insert(s);
+        }
+        move |name| by_name.get(name).copied()
+    }
 }
 
 /// Farthest a coordinate of any input may lie from the origin, in metres: beyond this a

@@ -57,7 +57,7 @@ pub struct Chain {
 
 /// A validated joint tree. Segments are ordered parents before children (the root first) and
 /// so are joints; joint `j` moves segment `joints[j].child`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Topology {
     /// Where the topology came from (`human`, `human-pelvis` or a file), for messages.
     pub source: String,
@@ -334,7 +334,8 @@ impl Topology {
     /// connected segments are present.
     pub fn restricted_to(&self, present: &[String]) -> Result<(Topology, Option<String>)> {
         let ns = self.segments.len();
-        let keep: Vec<bool> = self.segments.iter().map(|s| present.contains(s)).collect();
+        let present: HashSet<&str> = present.iter().map(String::as_str).collect();
+        let keep: Vec<bool> = self.segments.iter().map(|s| present.contains(s.as_str())).collect();
         if keep.iter().all(|&k| k) {
             return Ok((self.clone(), None));
         }

@@ -121,10 +121,11 @@ pub(super) fn solve(
     let nf = capture.frame_count;
     let ns = topo.segments.len();
     let path = &capture.source;
+    let segment = capture.segment_finder();
     let tracks: Vec<&Poses> = topo
         .segments
         .iter()
-        .map(|n| capture.segment(n).map(|t| &t.poses))
+        .map(|n| segment(n).map(|t| &t.poses))
         .collect::<Option<_>>()
         .ok_or_else(|| Error::input(path, Location::default(), "a segment of the topology is missing"))?;
     let parts = parts(topo);

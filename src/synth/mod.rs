@@ -175,8 +175,9 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
     }
     // The measured poses in topology order.
     let mut meas: Vec<Track> = Vec::with_capacity(topo.segments.len());
+    let segment = capture.segment_finder();
     for name in &topo.segments {
-        let Some(track) = capture.segment(name) else {
+        let Some(track) = segment(name) else {
             let have: Vec<&str> = capture.segments.iter().map(|s| s.name.as_str()).collect();
             return Err(Error::input(
                 path,
@@ -219,7 +220,7 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
                 synthesized.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
             let kept_noise = reduced.segments.par_iter().map(|n| noise_of(index[n.as_str()])).collect();
             let inner = SolveOptions { synthesize_types: false, noise: Some(kept_noise), ..opts.clone() };
-            return prune::graft(solve_valid(capture, &reduced, &inner)?, &synthesized, &choices, capture);
+            return prune::graft(solve_valid(capture, &reduced, &inner)?, synthesized, &choices, capture);
         }
         (&synthesized, (0..meas.len()).into_par_iter().map(noise_of).collect())
     } else {

@@ -11,6 +11,7 @@ use crate::frame_set::FrameSet;
 use crate::skeleton::{Diagnostics, SegmentFit, Skeleton, SolvedEnd, SolvedJoint, TypeChoice};
 use crate::topology::{JointType, Topology};
 use nalgebra::Point3;
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
@@ -36,9 +37,16 @@ pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
 
 /// The skeleton of `full` from `sk`, solved for `full` cut to its moving part: the left-out
 /// fixed joints are fitted to their measured relative poses and carried by their parents.
-pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capture: &Capture) -> Result<Skeleton> {
+pub fn graft(
+    sk: Skeleton,
+    full_topology: Topology,
+    choices: &[Option<TypeChoice>],
+    capture: &Capture,
+) -> Result<Skeleton> {
+    let full = &full_topology;
     let nf = sk.frame_count;
-    let reduced = sk.topology.clone();
+    let mut sk = sk;
+    let reduced = std::mem::take(&mut sk.topology);
     let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let seg_of = |name: &str| full_segment[name];
     let by_name: HashMap<&str, &Poses> = capture.segments.iter().map(|t| (t.name.as_str(), &t.poses)).collect();
@@ -47,46 +55,58 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
     let reduced_joint: HashMap<&str, usize> =
         reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
-    let mut solved: Vec<Option<SolvedJoint>> = sk.joints.into_iter().map(Some).collect();
-    let mut joints = Vec::with_capacity(full.joints.len());
+    let mut solved: Vec<Option<SolvedJoint>> = std::mem::take(&mut sk.joints).into_iter().map(Some).collect();
     let chains = full.chain_names();
-    for (j, tj) in full.joints.iter().enumerate() {
-        let chain = chains[j].to_owned();
-        if let Some(&k) = reduced_joint.get(tj.name.as_str()) {
-            let mut sj = solved[k].take().expect("each joint once");
-            sj.parent = tj.parent;
-            sj.child = tj.child;
-            sj.chain = chain;
-            sj.type_choice = choices[j];
+    // The left-out joints fitted side by side, each to its own measured relative poses.
+    let fitted: Vec<Option<SolvedJoint>> = full
+        .joints
+        .par_iter()
+        .enumerate()
+        .map(|(j, tj)| {
+            if reduced_joint.contains_key(tj.name.as_str()) {
+                return None;
+            }
+            let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
+            for f in 0..nf {
+                if let (Some(p), Some(c)) = (pose(tj.parent, f), pose(tj.child, f)) {
+                    frames.push(f);
+                    relative.push(p.inverse() * c);
+                }
+            }
+            let fit = joint::fit_fixed(&JointSamples::without_matrices(frames, relative));
+            Some(SolvedJoint {
+                name: tj.name.clone(),
+                parent: tj.parent,
+                child: tj.child,
+                chain: chains[j].to_owned(),
+                kind: fit.kind,
+                center_in_parent: fit.u,
+                center_in_child: fit.v,
+                residual_rms_m: fit.residual_rms_m,
+                relative_rotations: Vec::new(),
+                relative_translations: Vec::new(),
+                hinge_angles: Vec::new(),
+                type_choice: choices[j],
+            })
+        })
+        .collect();
+    let mut joints = Vec::with_capacity(full.joints.len());
+    for ((j, tj), fitted) in full.joints.iter().enumerate().zip(fitted) {
+        if let Some(sj) = fitted {
             joints.push(sj);
             continue;
         }
-        let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
-        for f in 0..nf {
-            if let (Some(p), Some(c)) = (pose(tj.parent, f), pose(tj.child, f)) {
-                frames.push(f);
-                relative.push(p.inverse() * c);
-            }
-        }
-        let fit = joint::fit_fixed(&JointSamples::without_matrices(frames, relative));
-        joints.push(SolvedJoint {
-            name: tj.name.clone(),
-            parent: tj.parent,
-            child: tj.child,
-            chain,
-            kind: fit.kind,
-            center_in_parent: fit.u,
-            center_in_child: fit.v,
-            residual_rms_m: fit.residual_rms_m,
-            relative_rotations: Vec::new(),
-            relative_translations: Vec::new(),
-            hinge_angles: Vec::new(),
-            type_choice: choices[j],
-        });
+        let mut sj = solved[reduced_joint[tj.name.as_str()]].take().expect("each joint once");
+        sj.parent = tj.parent;
+        sj.child = tj.child;
+        sj.chain = chains[j].to_owned();
+        sj.type_choice = choices[j];
+        joints.push(sj);
     }
     let ends = SolvedEnd::of_topology(full);
     let mut out = Skeleton {
-        topology: full.clone(),
+        // `full` itself, moved in at the end.
+        topology: Topology::default(),
         joints,
         ends,
         segment_fit: vec![SegmentFit::default(); full.segments.len()],
@@ -127,36 +147,55 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
             }
         }
     }
+    // The kept segments' poses where a left-out one hangs from them, frame by frame; then
+    // each left-out segment's figures on its own (its sums in frame order, as ever).
     let path: Vec<&SolvedJoint> = out.joints.iter().filter(|j| needed[j.child]).collect();
-    let mut sums = vec![(0.0f64, 0.0f64, 0usize); full.segments.len()];
+    let anchors: Vec<usize> = (0..full.segments.len()).filter(|&s| needed[s]).collect();
+    let mut anchor_poses: Vec<Vec<Option<nalgebra::Isometry3<f64>>>> = vec![Vec::new(); full.segments.len()];
+    for &a in &anchors {
+        anchor_poses[a] = Vec::with_capacity(nf);
+    }
     let mut poses = vec![nalgebra::Isometry3::identity(); full.segments.len()];
     for f in 0..nf {
-        let Some(root) = out.root_poses[f] else { continue };
-        poses[0] = root;
-        for j in &path {
-            poses[j.child] = poses[j.parent] * j.relative_pose(f);
-        }
-        for &s in &left_out {
-            if let (Some(m), Some((a, offset))) = (pose(s, f), &anchor[s]) {
-                let at = poses[*a] * offset;
-                let dp = (at.translation.vector - m.translation.vector).norm();
-                let dr = at.rotation.angle_to(&m.rotation);
-                sums[s].0 += dp * dp;
-                sums[s].1 += dr * dr;
-                sums[s].2 += 1;
+        let root = out.root_poses[f];
+        if let Some(root) = root {
+            poses[0] = root;
+            for j in &path {
+                poses[j.child] = poses[j.parent] * j.relative_pose(f);
             }
         }
-    }
-    for &s in &left_out {
-        let (p, r, n) = sums[s];
-        if n > 0 {
-            out.segment_fit[s] = SegmentFit {
-                position_rms_m: (p / n as f64).sqrt(),
-                orientation_rms_deg: (r / n as f64).sqrt().to_degrees(),
-                samples: n,
-                outliers: 0,
-            };
+        for &a in &anchors {
+            anchor_poses[a].push(root.map(|_| poses[a]));
         }
+    }
+    let figures: Vec<(usize, SegmentFit)> = left_out
+        .par_iter()
+        .filter_map(|&s| {
+            let (a, offset) = anchor[s]?;
+            let (mut p2, mut r2, mut n) = (0.0f64, 0.0f64, 0usize);
+            for (f, at) in anchor_poses[a].iter().enumerate() {
+                if let (Some(at), Some(m)) = (at, pose(s, f)) {
+                    let at = at * offset;
+                    let dp = (at.translation.vector - m.translation.vector).norm();
+                    let dr = at.rotation.angle_to(&m.rotation);
+                    p2 += dp * dp;
+                    r2 += dr * dr;
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| {
+                let fit = SegmentFit {
+                    position_rms_m: (p2 / n as f64).sqrt(),
+                    orientation_rms_deg: (r2 / n as f64).sqrt().to_degrees(),
+                    samples: n,
+                    outliers: 0,
+                };
+                (s, fit)
+            })
+        })
+        .collect();
+    for (s, fit) in figures {
+        out.segment_fit[s] = fit;
     }
     if !sk.diagnostics.is_empty() {
         let d = sk.diagnostics;
@@ -195,5 +234,6 @@ pub fn graft(sk: Skeleton, full: &Topology, choices: &[Option<TypeChoice>], capt
         }
         out.diagnostics = g;
     }
+    out.topology = full_topology;
     Ok(out)
 }
