@@ -359,8 +359,11 @@ const REUSE_MAX_AGE: usize = 8;
 
 /// A closed-form state within this of every measured segment (metres, radians; on every
 /// axis) is the fit's solution: with every segment's error below it, the whole state is within
-/// a few times it of the optimum, far inside the fit's convergence threshold [`CONVERGED`].
-pub const EXACT: f64 = 1e-8;
+/// a few times it of the optimum, which is as near as the fit itself gets (it stops when the
+/// steps still to come add up to less than [`CONVERGED_REMAINING`], ten times this). A BVH
+/// written to six decimals leaves its own joints' frames off by up to a few 10⁻⁷ rad, which
+/// a fit would only move by as much.
+pub const EXACT: f64 = 1e-6;
 
 /// The spread of the pull towards the previous frame on joints whose child is left out.
 pub const PRIOR_SIGMA_RAD: f64 = 0.05;
