@@ -69,8 +69,14 @@ pub fn graft(
             let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
             for f in 0..nf {
                 if let (Some(p), Some(c)) = (pose(tj.parent, f), pose(tj.child, f)) {
+                    // p⁻¹·c with one rotation of a vector instead of the two of an inverse
+                    // and a product.
+                    let to_parent = p.rotation.inverse();
                     frames.push(f);
-                    relative.push(p.inverse() * c);
+                    relative.push(nalgebra::Isometry3::from_parts(
+                        (to_parent * (c.translation.vector - p.translation.vector)).into(),
+                        to_parent * c.rotation,
+                    ));
                 }
             }
             let fit = joint::fit_fixed(&JointSamples::without_matrices(frames, relative));
@@ -177,7 +183,8 @@ pub fn graft(
                 if let (Some(at), Some(m)) = (at, pose(s, f)) {
                     let at = at * offset;
                     let dp = (at.translation.vector - m.translation.vector).norm();
-                    let dr = at.rotation.angle_to(&m.rotation);
+                    // The angle between them, by the log's series where it is small.
+                    let dr = super::frames::log_rotation(&(at.rotation.inverse() * m.rotation)).norm();
                     p2 += dp * dp;
                     r2 += dr * dr;
                     n += 1;
