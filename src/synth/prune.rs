@@ -38,19 +38,18 @@ pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
 /// The skeleton of `full` from `sk`, solved for `full` cut to its moving part: the left-out
 /// fixed joints are fitted to their measured relative poses and carried by their parents.
 pub fn graft(
-    sk: Skeleton,
+    mut sk: Skeleton,
     full_topology: Topology,
     choices: &[Option<TypeChoice>],
     capture: &Capture,
 ) -> Result<Skeleton> {
     let full = &full_topology;
     let nf = sk.frame_count;
-    let mut sk = sk;
     let reduced = std::mem::take(&mut sk.topology);
     let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let seg_of = |name: &str| full_segment[name];
-    let by_name: HashMap<&str, &Poses> = capture.segments.iter().map(|t| (t.name.as_str(), &t.poses)).collect();
-    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| by_name.get(n.as_str()).copied()).collect();
+    let segment = capture.segment_finder();
+    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
     let reduced_joint: HashMap<&str, usize> =
