@@ -466,6 +466,9 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
         .map(|s| SegmentTrack { name: s.clone(), poses: Poses::with_capacity(bvh.frames) })
         .collect();
     let turn_iso = Isometry3::from_parts(Translation3::identity(), turn);
+    // A file kept as it stands (most are Y-up) is not turned at all: the same poses, without a
+    // product per joint and frame (a rig of 160 joints has 11 times the tracks of a mapped one).
+    let turned = turn != UnitQuaternion::identity();
     for f in 0..bvh.frames {
         let world = bvh.world(f);
         for (k, (t, &j)) in tracks.iter_mut().zip(&joints_of).enumerate() {
@@ -474,7 +477,7 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
                 w *= Translation3::from(bvh.joints[0].end_site.unwrap_or_else(Vector3::zeros));
             }
             let scaled = Isometry3::from_parts(Translation3::from(w.translation.vector * scale), w.rotation);
-            t.poses.push(Some(turn_iso * scaled));
+            t.poses.push(Some(if turned { turn_iso * scaled } else { scaled }));
         }
     }
     let auto = topology.source == "auto";
