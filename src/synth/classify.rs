@@ -64,17 +64,13 @@ pub fn synthesize(
             _ => None,
         })
     };
+    // Per joint, the figures of a rigid one (its child carried by its parent): its rigidity
+    // and mean are found in one pass over its turns, its spread in a second.
+    let still: Vec<Option<RigidFigures>> =
+        (0..topo.joints.len()).into_par_iter().map(|j| rigid_figures(relative(j))).collect();
     // Per segment, whether its parent joint carries it rigidly (the root: no).
-    let rigid: Vec<bool> = (0..topo.segments.len())
-        .into_par_iter()
-        .map(|s| {
-            topo.parent_joint[s].is_some_and(|j| {
-                let mut turns = relative(j);
-                let first = turns.next().map(|q| q.inverse());
-                first.is_some_and(|q0| turns.all(|q| (q0 * q).imag().norm() < 0.5 * RIGID_RAD))
-            })
-        })
-        .collect();
+    let rigid: Vec<bool> =
+        (0..topo.segments.len()).map(|s| topo.parent_joint[s].is_some_and(|j| still[j].is_some())).collect();
     let estimated: Vec<Option<f64>> = match noise {
         Some(n) => n.iter().map(|n| Some(n.rotation_rad)).collect(),
         None => (0..topo.segments.len())
@@ -100,10 +96,10 @@ pub fn synthesize(
             }
             let at = |s: usize| Noise { translation_m: 0.0, rotation_rad: rotation_noise[s] };
             let tolerance = tolerance_deg_given.unwrap_or_else(|| tolerance_deg(at(tj.parent), at(tj.child)));
-            if rigid[tj.child]
-                && let Some(still) = classify_rigid(relative(j), tolerance)
+            if let Some(figures) = still[j]
+                && let Some(typed) = figures.classify(tolerance)
             {
-                return Some(still);
+                return Some(typed);
             }
             Some(classify(&relative(j).collect::<Vec<_>>(), tolerance))
         })
@@ -174,17 +170,25 @@ pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointT
     (kind, choice)
 }
 
-/// [`classify`] of a joint that turns by less than [`RIGID_RAD`] from its first frame: its
-/// type, `fixed`, and its figures, from the same definitions taken to the small angles there
-/// (to a relative 10⁻⁹ and better). Each turn from the mean is 2·atan(|v|/w) to within the
-/// rounding (the series to t³), and the off-axis RMS, the turn left by the best hinge, is
-/// 2·√((tr S − λ_max(S))/n) of the turns' scatter S = Σ v·vᵀ. `None` where the tolerance is
-/// below the turning (a given one of under 10⁻⁴°): then [`classify`] decides.
-fn classify_rigid(
-    relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone,
-    tolerance_deg: f64,
-) -> Option<(JointType, TypeChoice)> {
-    let mean = mean_rotation(relative.clone()).inverse();
+/// The figures [`classify`] gives a joint that turns by less than [`RIGID_RAD`] from its
+/// first frame, from the same definitions taken to the small angles there (to a relative 10⁻⁹
+/// and better). Each turn from the mean is 2·atan(|v|/w) to within the rounding (the series
+/// to t³), and the off-axis RMS, the turn left by the best hinge, is 2·√((tr S − λ_max(S))/n)
+/// of the turns' scatter S = Σ v·vᵀ. `None` for a joint that is not rigid, or has no frames.
+fn rigid_figures(relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone) -> Option<RigidFigures> {
+    // One pass: every turn near the first, summed as `mean_rotation` sums them.
+    let mut turns = relative.clone();
+    let first = turns.next()?;
+    let (to_first, f) = (first.inverse(), *first.quaternion());
+    let mut sum = f;
+    for q in turns {
+        if (to_first * q).imag().norm() >= 0.5 * RIGID_RAD {
+            return None;
+        }
+        let q = *q.quaternion();
+        sum += if q.dot(&f) < 0.0 { -q } else { q };
+    }
+    let mean = nalgebra::Unit::try_new(sum, 1e-12).unwrap_or_else(UnitQuaternion::identity).inverse();
     let (mut angle2, mut scatter, mut n) = (0.0, Matrix3::zeros(), 0usize);
     for q in relative {
         let d = (q * mean).into_inner();
@@ -195,17 +199,31 @@ fn classify_rigid(
         scatter += v * v.transpose();
         n += 1;
     }
-    if n == 0 {
-        return None;
-    }
-    let rotation_rms = (angle2 / n as f64).sqrt();
     let left = (scatter.trace() - scatter.symmetric_eigenvalues().max()).max(0.0);
-    let choice = TypeChoice {
-        rotation_rms_deg: rotation_rms.to_degrees(),
+    Some(RigidFigures {
+        rotation_rms_deg: (angle2 / n as f64).sqrt().to_degrees(),
         off_axis_rms_deg: (2.0 * (left / n as f64).sqrt()).to_degrees(),
-        tolerance_deg,
-    };
-    (choice.rotation_rms_deg <= tolerance_deg).then_some((JointType::Fixed, choice))
+    })
+}
+
+/// [`rigid_figures`]' result.
+#[derive(Debug, Clone, Copy)]
+struct RigidFigures {
+    rotation_rms_deg: f64,
+    off_axis_rms_deg: f64,
+}
+
+impl RigidFigures {
+    /// The joint's type, `fixed`, with its figures; `None` where the tolerance is below the
+    /// turning (a given one of under 10⁻⁴°): then [`classify`] decides.
+    fn classify(self, tolerance_deg: f64) -> Option<(JointType, TypeChoice)> {
+        let choice = TypeChoice {
+            rotation_rms_deg: self.rotation_rms_deg,
+            off_axis_rms_deg: self.off_axis_rms_deg,
+            tolerance_deg,
+        };
+        (choice.rotation_rms_deg <= tolerance_deg).then_some((JointType::Fixed, choice))
+    }
 }
 
 fn rms(x: impl Iterator<Item = f64>) -> f64 {
@@ -278,13 +296,18 @@ mod tests {
             })
             .collect();
         let (kind, full) = classify(&turns, MIN_TOLERANCE_DEG);
-        let (k, fast) = classify_rigid(turns.iter().copied(), MIN_TOLERANCE_DEG).expect("rigid");
+        let figures = rigid_figures(turns.iter().copied()).expect("rigid");
+        let (k, fast) = figures.classify(MIN_TOLERANCE_DEG).expect("fixed");
         assert_eq!((kind, k), (JointType::Fixed, JointType::Fixed));
         assert!(full.off_axis_rms_deg > 0.05 * full.rotation_rms_deg, "{full:?}");
         for (a, b) in [(fast.rotation_rms_deg, full.rotation_rms_deg), (fast.off_axis_rms_deg, full.off_axis_rms_deg)] {
             assert!((a / b - 1.0).abs() < 1e-9, "{fast:?} against {full:?}");
         }
-        // A tolerance below the turning leaves the choice to the full test.
-        assert!(classify_rigid(turns.iter().copied(), 1e-9).is_none());
+        // A tolerance below the turning leaves the choice to the full test, and a joint that
+        // turns by more than rounding has no such figures.
+        assert!(figures.classify(1e-9).is_none());
+        let mut moved = turns.clone();
+        moved[20] = UnitQuaternion::from_scaled_axis(Vector3::x() * 1e-5) * moved[20];
+        assert!(rigid_figures(moved.into_iter()).is_none());
     }
 }
