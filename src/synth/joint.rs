@@ -450,11 +450,11 @@ pub fn fit_fixed(s: &JointSamples) -> JointFit {
 
 /// The chordal mean of rotations (the normalised sum of quaternions on one side of the
 /// double cover); the identity for none.
-pub fn mean_rotation<Q: std::borrow::Borrow<UnitQuaternion<f64>>>(qs: impl Iterator<Item = Q>) -> UnitQuaternion<f64> {
+pub fn mean_rotation<'a>(qs: impl Iterator<Item = &'a UnitQuaternion<f64>>) -> UnitQuaternion<f64> {
     let mut sum = nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0);
     let mut first: Option<nalgebra::Quaternion<f64>> = None;
     for q in qs {
-        let q = *q.borrow().quaternion();
+        let q = *q.quaternion();
         let f = *first.get_or_insert(q);
         sum += if q.dot(&f) < 0.0 { -q } else { q };
     }
