@@ -208,9 +208,18 @@ impl Topology {
         if specs.is_empty() {
             return Err(bad(Location::field("joints"), "is empty: a skeleton needs at least one joint".into()));
         }
-        // Lookups by name (a BVH rig may have hundreds of joints).
+        // Lookups by name (a BVH rig may have hundreds of joints): each segment name gets a
+        // number once, and the tree is walked by number.
         let mut names: HashSet<&str> = HashSet::with_capacity(specs.len());
-        let mut moved_by: HashMap<&str, usize> = HashMap::with_capacity(specs.len());
+        let mut id: HashMap<&str, usize> = HashMap::with_capacity(specs.len() + 1);
+        id.insert(root, 0);
+        fn number<'a>(id: &mut HashMap<&'a str, usize>, name: &'a str) -> usize {
+            let next = id.len();
+            *id.entry(name).or_insert(next)
+        }
+        // Per spec, its parent's and child's numbers; per number, the spec that moves it.
+        let mut ends_of: Vec<(usize, usize)> = Vec::with_capacity(specs.len());
+        let mut moved_by: Vec<Option<usize>> = vec![None; specs.len() + 1];
         for (i, s) in specs.iter().enumerate() {
             check_name(&s.name).map_err(|m| bad(Location::joint(&s.name), format!("joint name {m}")))?;
             for seg in [&s.parent, &s.child] {
@@ -228,32 +237,48 @@ impl Topology {
                     format!("has the root segment {root} as its child: the root has no parent"),
                 ));
             }
-            if let Some(&o) = moved_by.get(s.child.as_str()) {
+            let (p, c) = (number(&mut id, &s.parent), number(&mut id, &s.child));
+            if moved_by.len() <= p.max(c) {
+                moved_by.resize(p.max(c) + 1, None);
+            }
+            if let Some(o) = moved_by[c] {
                 return Err(bad(
                     Location::segment(&s.child),
                     format!("has two parents: joints {} and {} both move it", specs[o].name, s.name),
                 ));
             }
-            moved_by.insert(&s.child, i);
+            moved_by[c] = Some(i);
+            ends_of.push((p, c));
         }
         // Walk the tree from the root: parents before children.
-        let mut hanging: HashMap<&str, Vec<usize>> = HashMap::new();
-        for (i, s) in specs.iter().enumerate() {
-            hanging.entry(s.parent.as_str()).or_default().push(i);
+        let mut hanging: Vec<Vec<usize>> = vec![Vec::new(); moved_by.len()];
+        for (i, &(p, _)) in ends_of.iter().enumerate() {
+            hanging[p].push(i);
         }
         let mut segments = vec![root.to_owned()];
+        // Per number, the segment's place in `segments`.
+        let mut place = vec![usize::MAX; moved_by.len()];
+        place[0] = 0;
+        let mut walked = vec![0usize];
         let mut order: Vec<usize> = Vec::new();
         let mut k = 0;
-        while k < segments.len() {
-            for &i in hanging.get(segments[k].as_str()).map(Vec::as_slice).unwrap_or_default() {
+        while k < walked.len() {
+            for &i in &hanging[walked[k]] {
                 order.push(i);
+                let c = ends_of[i].1;
+                place[c] = segments.len();
                 segments.push(specs[i].child.clone());
+                walked.push(c);
             }
             k += 1;
         }
         if order.len() != specs.len() {
+            let mut walked_spec = vec![false; specs.len()];
+            for &i in &order {
+                walked_spec[i] = true;
+            }
             let lost: Vec<&str> =
-                specs.iter().enumerate().filter(|(i, _)| !order.contains(i)).map(|(_, s)| s.name.as_str()).collect();
+                specs.iter().enumerate().filter(|(i, _)| !walked_spec[*i]).map(|(_, s)| s.name.as_str()).collect();
             return Err(bad(
                 Location::joint(lost[0]),
                 format!(
@@ -262,8 +287,7 @@ impl Topology {
                 ),
             ));
         }
-        let at: HashMap<&str, usize> = segments.iter().enumerate().map(|(k, s)| (s.as_str(), k)).collect();
-        let index = |name: &str| at[name];
+        let index = |name: &str| id.get(name).map(|&n| place[n]).filter(|&p| p != usize::MAX);
         let joints: Vec<TopoJoint> = order
             .iter()
             .map(|&i| {
@@ -271,8 +295,8 @@ impl Topology {
                 TopoJoint {
                     name: s.name.clone(),
                     kind: s.kind,
-                    parent: index(&s.parent),
-                    child: index(&s.child),
+                    parent: place[ends_of[i].0],
+                    child: place[ends_of[i].1],
                     chain: s.chain.clone(),
                 }
             })
@@ -285,7 +309,7 @@ impl Topology {
         }
         let mut end_points = vec![Vector3::zeros(); segments.len()];
         for (seg, p) in ends {
-            let Some(&i) = at.get(seg.as_str()) else {
+            let Some(i) = index(&seg) else {
                 return Err(bad(Location::segment(&seg), "has an end point but is not in the tree".into()));
             };
             if !child_joints[i].is_empty() {
@@ -447,6 +471,9 @@ fn check_name(name: &str) -> std::result::Result<(), String> {
     }
     if name.len() > 63 {
         return Err(format!("is {} bytes long, at most 63 are allowed", name.len()));
+    }
+    if name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+        return Ok(());
     }
     if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
         return Err(format!("\"{name}\" holds '{c}': only letters, digits and _ are allowed"));

@@ -232,6 +232,22 @@ fn bad_topology_files_are_rejected() {
             vec!["joint neck joint", "only letters"],
         ),
         (json!({"root": "chest"}), vec!["field joints"]),
+        (
+            json!({"root": "chest", "joints": [j("neck", "spherical", "chest", "head"), j("loop", "spherical", "head", "head")]}),
+            vec!["joint loop", "joins segment head to itself"],
+        ),
+        (
+            json!({"root": "chest", "joints": [j("neck", "spherical", "chest", "head"), j("back", "spherical", "head", "chest")]}),
+            vec!["joint back", "root segment chest as its child"],
+        ),
+        (
+            json!({"root": "chest", "joints": [j("neck", "spherical", "chest", "head")], "ends": {"hand": [0, 0.1, 0]}}),
+            vec!["segment hand", "not in the tree"],
+        ),
+        (
+            json!({"root": "chest", "joints": [j("neck", "spherical", "chest", "head"), j("top", "spherical", "head", "hat")], "ends": {"head": [0, 0.1, 0]}}),
+            vec!["segment head", "not the last segment"],
+        ),
     ];
     for (topo, needles) in cases {
         write(d, "t.json", &topo);

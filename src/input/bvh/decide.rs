@@ -8,7 +8,7 @@ use crate::error::{Error, Location, Result};
 use crate::input::humanoid::{self, Humanoid, Posed, RestTree};
 use crate::topology::{JointType, Topology};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 /// Where a capture's up axis comes from.
@@ -406,7 +406,9 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
             let t = own_topology(path, bvh, &safe, scale)?;
             // The topology orders segments from the root outwards, breadth first; a single
             // body's End Site segment is the root's frame carried to the End Site.
-            let joints = t.segments.iter().map(|s| safe.iter().position(|n| n == s).unwrap_or(0)).collect();
+            // The sanitized names are unique: each segment is the one joint of its name.
+            let joint_of: HashMap<&str, usize> = safe.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
+            let joints = t.segments.iter().map(|s| joint_of.get(s.as_str()).copied().unwrap_or(0)).collect();
             if bvh.joints.len() == 1 {
                 notes.push(format!(
                     "a single rigid body: its End Site is segment {} on a joint of its own",
@@ -430,7 +432,7 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
                 .joints
                 .iter()
                 .filter(|j| j.kind == JointType::Free)
-                .filter_map(|j| safe.iter().position(|n| *n == t.segments[j.child]).map(|k| names[k].as_str()))
+                .filter_map(|j| joint_of.get(t.segments[j.child].as_str()).map(|&k| names[k].as_str()))
                 .collect();
             if !sliding.is_empty() {
                 notes.push(format!(
