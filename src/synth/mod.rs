@@ -220,7 +220,13 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
                 synthesized.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
             let kept_noise = reduced.segments.par_iter().map(|n| noise_of(index[n.as_str()])).collect();
             let inner = SolveOptions { synthesize_types: false, noise: Some(kept_noise), ..opts.clone() };
-            return prune::graft(solve_valid(capture, &reduced, &inner)?, synthesized, &choices, capture);
+            // The left-out joints' fits need nothing of the moving part's solution: they take
+            // the other core while it is solved.
+            let (solved, fitted) = rayon::join(
+                || solve_valid(capture, &reduced, &inner),
+                || prune::left_out_fits(&synthesized, &reduced, &choices, capture),
+            );
+            return prune::graft(solved?, synthesized, fitted, &choices, capture);
         }
         (&synthesized, (0..meas.len()).into_par_iter().map(noise_of).collect())
     } else {

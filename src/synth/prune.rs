@@ -12,7 +12,7 @@ use crate::skeleton::{Diagnostics, SegmentFit, Skeleton, SolvedEnd, SolvedJoint,
 use crate::topology::{JointType, Topology};
 use nalgebra::Point3;
 use rayon::prelude::*;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 /// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
 /// it, is fixed. `None` when every segment stays.
@@ -35,34 +35,28 @@ pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
     (keep.len() < topo.segments.len() && keep.len() >= 2).then_some(keep)
 }
 
-/// The skeleton of `full` from `sk`, solved for `full` cut to its moving part: the left-out
-/// fixed joints are fitted to their measured relative poses and carried by their parents.
-pub fn graft(
-    mut sk: Skeleton,
-    full_topology: Topology,
+/// The left-out fixed joints of `full` (those not in `reduced`, its moving part), each fitted
+/// to its measured relative poses, in `full`'s joint order (`None` for a joint of `reduced`).
+/// They need nothing of the moving part's solution, so they may be fitted while it is solved.
+pub fn left_out_fits(
+    full: &Topology,
+    reduced: &Topology,
     choices: &[Option<TypeChoice>],
     capture: &Capture,
-) -> Result<Skeleton> {
-    let full = &full_topology;
-    let nf = sk.frame_count;
-    let reduced = std::mem::take(&mut sk.topology);
-    let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
-    let seg_of = |name: &str| full_segment[name];
+) -> Vec<Option<SolvedJoint>> {
+    let nf = capture.frame_count;
     let segment = capture.segment_finder();
     let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
-    let reduced_joint: HashMap<&str, usize> =
-        reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
-    let mut solved: Vec<Option<SolvedJoint>> = std::mem::take(&mut sk.joints).into_iter().map(Some).collect();
+    let kept: HashSet<&str> = reduced.joints.iter().map(|r| r.name.as_str()).collect();
     let chains = full.chain_names();
     // The left-out joints fitted side by side, each to its own measured relative poses.
-    let fitted: Vec<Option<SolvedJoint>> = full
-        .joints
+    full.joints
         .par_iter()
         .enumerate()
         .map(|(j, tj)| {
-            if reduced_joint.contains_key(tj.name.as_str()) {
+            if kept.contains(tj.name.as_str()) {
                 return None;
             }
             let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
@@ -94,7 +88,31 @@ pub fn graft(
                 type_choice: choices[j],
             })
         })
-        .collect();
+        .collect()
+}
+
+/// The skeleton of `full` from `sk`, solved for `full` cut to its moving part, and `fitted`,
+/// the left-out fixed joints from [`left_out_fits`]: they are carried by their parents.
+pub fn graft(
+    mut sk: Skeleton,
+    full_topology: Topology,
+    fitted: Vec<Option<SolvedJoint>>,
+    choices: &[Option<TypeChoice>],
+    capture: &Capture,
+) -> Result<Skeleton> {
+    let full = &full_topology;
+    let nf = sk.frame_count;
+    let reduced = std::mem::take(&mut sk.topology);
+    let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let seg_of = |name: &str| full_segment[name];
+    let segment = capture.segment_finder();
+    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
+    // Segment s's measured pose at frame f.
+    let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
+    let reduced_joint: HashMap<&str, usize> =
+        reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
+    let mut solved: Vec<Option<SolvedJoint>> = std::mem::take(&mut sk.joints).into_iter().map(Some).collect();
+    let chains = full.chain_names();
     let mut joints = Vec::with_capacity(full.joints.len());
     for ((j, tj), fitted) in full.joints.iter().enumerate().zip(fitted) {
         if let Some(sj) = fitted {
