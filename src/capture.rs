@@ -3,6 +3,7 @@
 use crate::error::{Error, Location, Result};
 use crate::frame_set::FrameSet;
 use nalgebra::Isometry3;
+use rustc_hash::FxHashMap;
 use std::path::PathBuf;
 
 /// One measured body segment: its pose in world (Y-up, metres) in every frame, where it was
@@ -185,8 +186,8 @@ impl Capture {
     /// [`segment`](Self::segment) for many names: a lookup built once (a BVH rig may have
     /// hundreds of segments), finding the first segment of each name as `segment` does.
     pub fn segment_finder<'a>(&'a self) -> impl Fn(&str) -> Option<&'a SegmentTrack> + Sync + 'a {
-        let mut by_name: std::collections::HashMap<&str, &SegmentTrack> =
-            std::collections::HashMap::with_capacity(self.segments.len());
+        let mut by_name: FxHashMap<&str, &SegmentTrack> =
+            FxHashMap::with_capacity_and_hasher(self.segments.len(), Default::default());
         for s in &self.segments {
             by_name.entry(s.name.as_str()).or_insert(s);
         }

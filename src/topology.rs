@@ -4,8 +4,8 @@
 use crate::capture::MAX_COORDINATE_M;
 use crate::error::{Error, Location, Result};
 use nalgebra::Vector3;
+use rustc_hash::{FxHashMap, FxHashSet};
 use serde_json::Value;
-use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// The kind of a joint.
@@ -210,10 +210,10 @@ impl Topology {
         }
         // Lookups by name (a BVH rig may have hundreds of joints): each segment name gets a
         // number once, and the tree is walked by number.
-        let mut names: HashSet<&str> = HashSet::with_capacity(specs.len());
-        let mut id: HashMap<&str, usize> = HashMap::with_capacity(specs.len() + 1);
+        let mut names: FxHashSet<&str> = FxHashSet::with_capacity_and_hasher(specs.len(), Default::default());
+        let mut id: FxHashMap<&str, usize> = FxHashMap::with_capacity_and_hasher(specs.len() + 1, Default::default());
         id.insert(root, 0);
-        fn number<'a>(id: &mut HashMap<&'a str, usize>, name: &'a str) -> usize {
+        fn number<'a>(id: &mut FxHashMap<&'a str, usize>, name: &'a str) -> usize {
             let next = id.len();
             *id.entry(name).or_insert(next)
         }
@@ -358,7 +358,7 @@ impl Topology {
     /// connected segments are present.
     pub fn restricted_to(&self, present: &[String]) -> Result<(Topology, Option<String>)> {
         let ns = self.segments.len();
-        let present: HashSet<&str> = present.iter().map(String::as_str).collect();
+        let present: FxHashSet<&str> = present.iter().map(String::as_str).collect();
         let keep: Vec<bool> = self.segments.iter().map(|s| present.contains(s.as_str())).collect();
         if keep.iter().all(|&k| k) {
             return Ok((self.clone(), None));

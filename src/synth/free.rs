@@ -19,7 +19,7 @@ use crate::skeleton::{Diagnostics, JointKind, SegmentFit, Skeleton, SolvedEnd, S
 use crate::topology::{JointType, Topology};
 use nalgebra::{Isometry3, Translation3};
 use rayon::prelude::*;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
 /// Whether `topo` has a free joint.
 pub fn any(topo: &Topology) -> bool {
@@ -129,8 +129,10 @@ pub(super) fn solve(
         .collect::<Option<_>>()
         .ok_or_else(|| Error::input(path, Location::default(), "a segment of the topology is missing"))?;
     let parts = parts(topo);
-    let segment_index: HashMap<&str, usize> = topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
-    let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
+    let segment_index: FxHashMap<&str, usize> =
+        topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let joint_index: FxHashMap<&str, usize> =
+        topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
 
     // One progress count: the largest part tells it.
     let told = (0..parts.len()).max_by_key(|&k| (parts[k].segments.len(), std::cmp::Reverse(k))).unwrap_or(0);
@@ -178,7 +180,7 @@ pub(super) fn solve(
     let frame_solved: Vec<bool> = (0..nf).map(|f| solved.iter().any(|p| p.root[f].is_some())).collect();
     let mut warnings: Vec<Warning> = Vec::new();
     // Per free joint: the child's pose in the parent's frame, every frame.
-    let mut relative: HashMap<usize, Vec<Isometry3<f64>>> = HashMap::new();
+    let mut relative: FxHashMap<usize, Vec<Isometry3<f64>>> = FxHashMap::default();
     // Per segment, its world pose in every frame once its part is placed.
     let mut world: Vec<Vec<Isometry3<f64>>> = vec![Vec::new(); ns];
     for (k, part) in parts.iter().enumerate() {
@@ -255,7 +257,7 @@ pub(super) fn solve(
     warnings.extend(super::unsolved_warning(&unsolved));
 
     // The skeleton of the whole tree: each joint from its part, the free ones from `relative`.
-    let mut part_joint: HashMap<&str, &SolvedJoint> = HashMap::new();
+    let mut part_joint: FxHashMap<&str, &SolvedJoint> = FxHashMap::default();
     let mut segment_fit = vec![SegmentFit::default(); ns];
     for (part, sol) in parts.iter().zip(&solved) {
         match &sol.skeleton {
@@ -381,8 +383,10 @@ fn diagnostics(topo: &Topology, parts: &[Part], solved: &[Solved], tracks: &[&Po
         outlier: vec![FrameSet::new(nf); topo.segments.len()],
         missing: tracks.iter().map(|t| t.iter().map(|p| p.is_none()).collect()).collect(),
     };
-    let joint_index: HashMap<&str, usize> = topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
-    let segment_index: HashMap<&str, usize> = topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let joint_index: FxHashMap<&str, usize> =
+        topo.joints.iter().enumerate().map(|(j, t)| (t.name.as_str(), j)).collect();
+    let segment_index: FxHashMap<&str, usize> =
+        topo.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     for (part, sol) in parts.iter().zip(solved) {
         let Some(sk) = &sol.skeleton else {
             for &f in &sol.glitches {

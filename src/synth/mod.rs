@@ -32,7 +32,7 @@ use joint::JointSamples;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use noise::Noise;
 use rayon::prelude::*;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 
 /// At most this many frames, evenly spread, take part in each joint's own fit.
 const JOINT_FIT_FRAMES: usize = 600;
@@ -216,7 +216,7 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         synthesized = typed.topology;
         if let Some(keep) = prune::moving_part(&synthesized) {
             let (reduced, _) = synthesized.restricted_to(&keep)?;
-            let index: HashMap<&str, usize> =
+            let index: FxHashMap<&str, usize> =
                 synthesized.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
             let kept_noise = reduced.segments.par_iter().map(|n| noise_of(index[n.as_str()])).collect();
             let inner = SolveOptions { synthesize_types: false, noise: Some(kept_noise), ..opts.clone() };

@@ -12,7 +12,7 @@ use crate::skeleton::{Diagnostics, SegmentFit, Skeleton, SolvedEnd, SolvedJoint,
 use crate::topology::{JointType, Topology};
 use nalgebra::Point3;
 use rayon::prelude::*;
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap, FxHashSet};
 
 /// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
 /// it, is fixed. `None` when every segment stays.
@@ -49,7 +49,7 @@ pub fn left_out_fits(
     let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
-    let kept: HashSet<&str> = reduced.joints.iter().map(|r| r.name.as_str()).collect();
+    let kept: FxHashSet<&str> = reduced.joints.iter().map(|r| r.name.as_str()).collect();
     let chains = full.chain_names();
     // The left-out joints fitted side by side, each to its own measured relative poses.
     full.joints
@@ -103,13 +103,13 @@ pub fn graft(
     let full = &full_topology;
     let nf = sk.frame_count;
     let reduced = std::mem::take(&mut sk.topology);
-    let full_segment: HashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let full_segment: FxHashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let seg_of = |name: &str| full_segment[name];
     let segment = capture.segment_finder();
     let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
-    let reduced_joint: HashMap<&str, usize> =
+    let reduced_joint: FxHashMap<&str, usize> =
         reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
     let mut solved: Vec<Option<SolvedJoint>> = std::mem::take(&mut sk.joints).into_iter().map(Some).collect();
     let chains = full.chain_names();
@@ -140,7 +140,7 @@ pub fn graft(
         out.segment_fit[seg_of(&reduced.segments[k])] = f;
     }
     // The left-out segments' fit, and their figures for the plot, from the grafted skeleton.
-    let reduced_segment: HashMap<&str, usize> =
+    let reduced_segment: FxHashMap<&str, usize> =
         reduced.segments.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
     let left_out: Vec<usize> =
         (0..full.segments.len()).filter(|&s| !reduced_segment.contains_key(full.segments[s].as_str())).collect();

@@ -8,7 +8,8 @@ use crate::error::{Error, Location, Result};
 use crate::input::humanoid::{self, Humanoid, Posed, RestTree};
 use crate::topology::{JointType, Topology};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use std::collections::{BTreeMap, HashMap};
+use rustc_hash::FxHashMap;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Where a capture's up axis comes from.
@@ -407,7 +408,7 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
             // The topology orders segments from the root outwards, breadth first; a single
             // body's End Site segment is the root's frame carried to the End Site.
             // The sanitized names are unique: each segment is the one joint of its name.
-            let joint_of: HashMap<&str, usize> = safe.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
+            let joint_of: FxHashMap<&str, usize> = safe.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
             let joints = t.segments.iter().map(|s| joint_of.get(s.as_str()).copied().unwrap_or(0)).collect();
             if bvh.joints.len() == 1 {
                 notes.push(format!(
