@@ -448,7 +448,13 @@ impl Topology {
 
     /// The joints from the root to `segment`, root outward.
     pub fn path_to(&self, segment: usize) -> Vec<usize> {
-        let mut v = Vec::new();
+        let mut depth = 0;
+        let mut s = segment;
+        while let Some(j) = self.parent_joint[s] {
+            depth += 1;
+            s = self.joints[j].parent;
+        }
+        let mut v = Vec::with_capacity(depth);
         let mut s = segment;
         while let Some(j) = self.parent_joint[s] {
             v.push(j);

@@ -245,9 +245,18 @@ impl Layout {
         let root_offset = k;
         let n = k + 6;
         let paths: Vec<Vec<usize>> = (0..topo.segments.len()).map(|s| topo.path_to(s)).collect();
-        let subtree = (0..nj)
-            .map(|j| (0..topo.segments.len()).filter(|&s| paths[s].contains(&j)).collect::<Vec<usize>>())
-            .collect();
+        // Each joint's subtree: the segments whose path passes through it, in order (counted
+        // first, so that each list is made at its size).
+        let mut size = vec![0usize; nj];
+        for &j in paths.iter().flatten() {
+            size[j] += 1;
+        }
+        let mut subtree: Vec<Vec<usize>> = size.iter().map(|&n| Vec::with_capacity(n)).collect();
+        for (s, path) in paths.iter().enumerate() {
+            for &j in path {
+                subtree[j].push(s);
+            }
+        }
         Layout { offset, root_offset, n, paths, subtree }
     }
 }
