@@ -70,13 +70,13 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
             let t = a.translation.vector - 4.0 * b.translation.vector + 6.0 * c.translation.vector
                 - 4.0 * d.translation.vector
                 + e.translation.vector;
-            dt.extend(t.iter().map(|v| v.abs()));
+            dt.extend(t.iter().map(|v| v.abs().to_bits()));
         }
         if rotation {
             let to_c = c.rotation.inverse();
             let rel = |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * to_c)) };
             let r = rel(a) - 4.0 * rel(b) - 4.0 * rel(d) + rel(e);
-            dr.extend(r.iter().map(|v| v.abs()));
+            dr.extend(r.iter().map(|v| v.abs().to_bits()));
         }
     }
     if windows < 8 {
@@ -85,8 +85,8 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
     // median(|N(0, 70σ²)|) = 0.6745 · √70 · σ
     let k = 0.674_489_75 * 70f64.sqrt();
     (
-        if translation { (median(&mut dt) / k).max(MIN_TRANSLATION_M) } else { MIN_TRANSLATION_M },
-        if rotation { (median(&mut dr) / k).max(MIN_ROTATION_RAD) } else { MIN_ROTATION_RAD },
+        if translation { (median_of_magnitudes(&mut dt) / k).max(MIN_TRANSLATION_M) } else { MIN_TRANSLATION_M },
+        if rotation { (median_of_magnitudes(&mut dr) / k).max(MIN_ROTATION_RAD) } else { MIN_ROTATION_RAD },
     )
 }
 
@@ -134,6 +134,19 @@ pub fn jumps(poses: Track, wanted: &[bool]) -> Vec<bool> {
     out
 }
 
+/// [`median`] of magnitudes (floats ≥ 0, NaN included) given as their bits, reordered in
+/// place: with the sign bit clear, the bits ordered as integers are in `total_cmp`'s order,
+/// and integers are selected among faster.
+fn median_of_magnitudes(bits: &mut [u64]) -> f64 {
+    debug_assert!(bits.iter().all(|b| b >> 63 == 0), "a magnitude has its sign bit clear");
+    if bits.is_empty() {
+        return 0.0;
+    }
+    let mid = bits.len() / 2;
+    let (_, m, _) = bits.select_nth_unstable(mid);
+    f64::from_bits(*m)
+}
+
 /// The median of `v` (reordered in place); 0 for an empty slice.
 pub fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -150,6 +163,23 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn the_median_of_magnitudes_is_the_median() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let spread = Normal::new(0.0f64, 1e-3).unwrap();
+        for n in [0, 1, 2, 7, 258, 1001] {
+            let mut v: Vec<f64> = (0..n).map(|_| spread.sample(&mut rng).abs()).collect();
+            if n > 2 {
+                v[0] = 0.0;
+                v[1] = f64::INFINITY;
+                v[2] = f64::NAN.abs();
+                v[3] = 0.0;
+            }
+            let mut bits: Vec<u64> = v.iter().map(|x| x.to_bits()).collect();
+            assert_eq!(median_of_magnitudes(&mut bits).to_bits(), median(&mut v).to_bits(), "{n} values");
+        }
+    }
 
     #[test]
     fn recovers_white_noise_on_smooth_motion() {
