@@ -395,9 +395,8 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
     let (topology, joints_of) = match topology {
         None => {
             if !source_names.is_empty() {
-                let mut l: Vec<String> = source_names.iter().map(|(s, n)| format!("\"{n}\" as {s}")).collect();
-                let more = l.len().saturating_sub(8);
-                l.truncate(8);
+                let l: Vec<String> = source_names.iter().take(8).map(|(s, n)| format!("\"{n}\" as {s}")).collect();
+                let more = source_names.len().saturating_sub(8);
                 notes.push(format!(
                     "joint names changed to letters, digits and _: {}{}",
                     l.join(", "),
