@@ -119,13 +119,14 @@ pub fn synthesize(
 /// for, with the figures it was chosen by. `tolerance_deg` as from [`tolerance_deg`] or given.
 pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointType, TypeChoice) {
     let mean = mean_rotation(relative.iter()).inverse();
-    // Each frame's turn from the mean as (w, v) with w ≥ 0, and its angle 2·atan2(|v|, w).
+    // Each frame's turn from the mean as (w, v) with w ≥ 0, and its angle 2·atan2(|v|, w)
+    // (by the series where it is small).
     let spread: Vec<(f64, Vector3<f64>, f64)> = relative
         .iter()
         .map(|q| {
             let d = (q * mean).into_inner();
             let (w, v) = if d.w < 0.0 { (-d.w, -d.imag()) } else { (d.w, d.imag()) };
-            (w, v, 2.0 * v.norm().atan2(w))
+            (w, v, super::frames::double_half_angle(v.norm_squared(), w))
         })
         .collect();
     let rotation_rms = rms(spread.iter().map(|s| s.2));
@@ -143,7 +144,7 @@ pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointT
     // the axial part p of v, so the swing's angle is 2·atan2(√(|v|² − p²), √(w² + p²)).
     let off_axis = rms(spread.iter().map(|(w, v, _)| {
         let p = v.dot(&axis);
-        2.0 * (v.norm_squared() - p * p).max(0.0).sqrt().atan2((w * w + p * p).sqrt())
+        super::frames::double_half_angle((v.norm_squared() - p * p).max(0.0), (w * w + p * p).sqrt())
     }));
     let choice = TypeChoice {
         rotation_rms_deg: rotation_rms.to_degrees(),

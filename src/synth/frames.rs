@@ -394,17 +394,31 @@ const CONVERGED_NOISE_FRACTION: f64 = 0.01;
 pub fn log_rotation(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     let v = if q.w < 0.0 { -q.imag() } else { q.imag() };
     let s2 = v.norm_squared();
-    if s2 < 0.01 {
-        // The angle is 2·asin|v|: v · 2·asin(s)/s, whose series in s² to the s¹⁰ term is
-        // exact to 1e-12 for s ≤ 0.1 (angles up to 11°), without a division or a square root.
-        // (One chain of products: out-of-order execution overlaps it with the next segment's,
-        // which a branch to a shorter series for smaller angles only gets in the way of.)
-        let k = 1.0
-            + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * (35.0 / 1152.0 + s2 * (63.0 / 2816.0)))));
-        v * (2.0 * k)
+    if s2 < SMALL_SIN2 {
+        // The angle is 2·asin|v|: v · 2·asin(s)/s, without a division or a square root.
+        v * (2.0 * asin_ratio(s2))
     } else {
         q.scaled_axis()
     }
+}
+
+/// Below this square of a half angle's sine (s ≤ 0.1, angles up to 11°), [`asin_ratio`]'s
+/// series holds.
+pub const SMALL_SIN2: f64 = 0.01;
+
+/// asin(s)/s from s² < [`SMALL_SIN2`]: its series in s² to the s¹⁰ term, exact to 1e-12 there.
+/// (One chain of products: out-of-order execution overlaps it with the next segment's, which
+/// a branch to a shorter series for smaller angles only gets in the way of.)
+#[inline]
+pub fn asin_ratio(s2: f64) -> f64 {
+    1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * (35.0 / 1152.0 + s2 * (63.0 / 2816.0)))))
+}
+
+/// 2·atan2(s, c) for s ≥ 0 and c ≥ 0 with s² + c² = 1 up to rounding (a unit quaternion's
+/// half angle), given s²: 2·asin(s) by [`asin_ratio`] where the angle is small, else atan2.
+pub fn double_half_angle(s2: f64, c: f64) -> f64 {
+    let s = s2.sqrt();
+    if s2 < SMALL_SIN2 { 2.0 * s * asin_ratio(s2) } else { 2.0 * s.atan2(c) }
 }
 
 /// `q` brought back to unit length: products of unit quaternions drift off it by rounding,
@@ -1268,6 +1282,19 @@ mod tests {
     use super::*;
     use crate::generate::{GenerateOptions, Generated, generate};
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_half_angle_series_is_atan2() {
+        // Half angles from 1e-9 rad to π/2, across the series' end at s = 0.1.
+        for k in 0..=400 {
+            let half = 1e-9 * (std::f64::consts::FRAC_PI_2 / 1e-9).powf(k as f64 / 400.0);
+            let (s, c) = half.sin_cos();
+            let want = 2.0 * s.atan2(c);
+            let got = double_half_angle(s * s, c);
+            assert!((got - want).abs() <= 1e-12 * want, "half angle {half}: {got} against {want}");
+        }
+        assert_eq!(double_half_angle(0.0, 1.0), 0.0);
+    }
 
     /// A generated capture of the human topology and its true joint geometry.
     fn truth(frames: usize) -> (Topology, Generated, Vec<JointGeometry>) {
