@@ -57,9 +57,15 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
     let mut next = 0usize;
     for start in (0..poses.len().saturating_sub(4)).step_by(every) {
         let shared = (next.saturating_sub(start)).min(5);
-        window.rotate_left(5 - shared);
-        for k in shared..5 {
-            window[k] = poses.get(start + k);
+        if shared == 4 {
+            // Every window, one frame on: four poses move down (without a slice rotation's
+            // copy through memory).
+            window = [window[1], window[2], window[3], window[4], poses.get(start + 4)];
+        } else {
+            window.rotate_left(5 - shared);
+            for k in shared..5 {
+                window[k] = poses.get(start + k);
+            }
         }
         next = start + 5;
         let [Some(a), Some(b), Some(c), Some(d), Some(e)] = window else {
@@ -70,13 +76,17 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
             let t = a.translation.vector - 4.0 * b.translation.vector + 6.0 * c.translation.vector
                 - 4.0 * d.translation.vector
                 + e.translation.vector;
-            dt.extend(t.iter().map(|v| v.abs().to_bits()));
+            for v in t.iter() {
+                dt.push(v.abs().to_bits());
+            }
         }
         if rotation {
             let to_c = c.rotation.inverse();
             let rel = |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * to_c)) };
             let r = rel(a) - 4.0 * rel(b) - 4.0 * rel(d) + rel(e);
-            dr.extend(r.iter().map(|v| v.abs().to_bits()));
+            for v in r.iter() {
+                dr.push(v.abs().to_bits());
+            }
         }
     }
     if windows < 8 {
