@@ -478,10 +478,10 @@ fn check_name(name: &str) -> std::result::Result<(), String> {
     if name.len() > 63 {
         return Err(format!("is {} bytes long, at most 63 are allowed", name.len()));
     }
-    if name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-        return Ok(());
-    }
-    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
+    // Byte by byte: the first byte outside the set starts the character to name (the bytes
+    // before it are ASCII).
+    if let Some(i) = name.bytes().position(|b| !(b.is_ascii_alphanumeric() || b == b'_')) {
+        let c = name[i..].chars().next().expect("a character starts there");
         return Err(format!("\"{name}\" holds '{c}': only letters, digits and _ are allowed"));
     }
     Ok(())

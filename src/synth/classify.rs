@@ -173,9 +173,9 @@ pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointT
 
 /// The figures [`classify`] gives a joint that turns by less than [`RIGID_RAD`] from its
 /// first frame, from the same definitions taken to the small angles there (to a relative 10⁻⁹
-/// and better). Each turn from the mean is 2·atan(|v|/w) to within the rounding (the series
-/// to t³), and the off-axis RMS, the turn left by the best hinge, is 2·√((tr S − λ_max(S))/n)
-/// of the turns' scatter S = Σ v·vᵀ. `None` for a joint that is not rigid, or has no frames.
+/// and better). Each turn from the mean is taken as in `classify`, and the off-axis RMS, the
+/// turn left by the best hinge, is 2·√((tr S − λ_max(S))/n) of the turns' scatter S = Σ v·vᵀ.
+/// `None` for a joint that is not rigid, or has no frames.
 fn rigid_figures(relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone) -> Option<RigidFigures> {
     // One pass: every turn near the first, summed as `mean_rotation` sums them.
     let mut turns = relative.clone();
@@ -194,8 +194,7 @@ fn rigid_figures(relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone) ->
     for q in relative {
         let d = (q * mean).into_inner();
         let (w, v) = if d.w < 0.0 { (-d.w, -d.imag()) } else { (d.w, d.imag()) };
-        let t = v.norm() / w;
-        let angle = 2.0 * t * (1.0 - t * t / 3.0);
+        let angle = super::frames::double_half_angle(v.norm_squared(), w);
         angle2 += angle * angle;
         scatter += v * v.transpose();
         n += 1;

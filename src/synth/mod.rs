@@ -222,11 +222,12 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
             let inner = SolveOptions { synthesize_types: false, noise: Some(kept_noise), ..opts.clone() };
             // The left-out joints' fits need nothing of the moving part's solution: they take
             // the other core while it is solved.
+            let tracks = prune::tracks(&synthesized, capture);
             let (solved, fitted) = rayon::join(
                 || solve_valid(capture, &reduced, &inner),
-                || prune::left_out_fits(&synthesized, &reduced, &choices, capture),
+                || prune::left_out_fits(&synthesized, &reduced, &choices, &tracks, nf),
             );
-            return prune::graft(solved?, synthesized, fitted, &choices, capture);
+            return prune::graft(solved?, synthesized, fitted, &choices, &tracks);
         }
         (&synthesized, (0..meas.len()).into_par_iter().map(noise_of).collect())
     } else {

@@ -180,7 +180,7 @@ mod tests {
         let spread = Normal::new(0.0f64, 1e-3).unwrap();
         for n in [0, 1, 2, 7, 258, 1001] {
             let mut v: Vec<f64> = (0..n).map(|_| spread.sample(&mut rng).abs()).collect();
-            if n > 2 {
+            if n > 3 {
                 v[0] = 0.0;
                 v[1] = f64::INFINITY;
                 v[2] = f64::NAN.abs();

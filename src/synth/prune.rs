@@ -35,18 +35,24 @@ pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
     (keep.len() < topo.segments.len() && keep.len() >= 2).then_some(keep)
 }
 
+/// Each segment's measured poses in `capture`, in `full`'s segment order: what
+/// [`left_out_fits`] and [`graft`] read.
+pub fn tracks<'a>(full: &Topology, capture: &'a Capture) -> Vec<Option<&'a Poses>> {
+    let segment = capture.segment_finder();
+    full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect()
+}
+
 /// The left-out fixed joints of `full` (those not in `reduced`, its moving part), each fitted
-/// to its measured relative poses, in `full`'s joint order (`None` for a joint of `reduced`).
-/// They need nothing of the moving part's solution, so they may be fitted while it is solved.
+/// to its measured relative poses over `nf` frames (`tracks` from [`tracks`]), in `full`'s
+/// joint order (`None` for a joint of `reduced`). They need nothing of the moving part's
+/// solution, so they may be fitted while it is solved.
 pub fn left_out_fits(
     full: &Topology,
     reduced: &Topology,
     choices: &[Option<TypeChoice>],
-    capture: &Capture,
+    tracks: &[Option<&Poses>],
+    nf: usize,
 ) -> Vec<Option<SolvedJoint>> {
-    let nf = capture.frame_count;
-    let segment = capture.segment_finder();
-    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
     let kept: FxHashSet<&str> = reduced.joints.iter().map(|r| r.name.as_str()).collect();
@@ -93,20 +99,19 @@ pub fn left_out_fits(
 
 /// The skeleton of `full` from `sk`, solved for `full` cut to its moving part, and `fitted`,
 /// the left-out fixed joints from [`left_out_fits`]: they are carried by their parents.
+/// `tracks` as from [`tracks`].
 pub fn graft(
     mut sk: Skeleton,
     full_topology: Topology,
     fitted: Vec<Option<SolvedJoint>>,
     choices: &[Option<TypeChoice>],
-    capture: &Capture,
+    tracks: &[Option<&Poses>],
 ) -> Result<Skeleton> {
     let full = &full_topology;
     let nf = sk.frame_count;
     let reduced = std::mem::take(&mut sk.topology);
     let full_segment: FxHashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
     let seg_of = |name: &str| full_segment[name];
-    let segment = capture.segment_finder();
-    let tracks: Vec<Option<&Poses>> = full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect();
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
     let reduced_joint: FxHashMap<&str, usize> =
