@@ -108,45 +108,56 @@ impl Hierarchy<'_> {
         self.origin(i) - self.origin(self.nodes[i].parent.unwrap_or(0))
     }
 
-    fn emit(&mut self, i: usize, depth: usize) {
-        let pad = "  ".repeat(depth);
-        let n = &self.nodes[i];
-        match n.kind {
-            NodeKind::Root => {
-                // OFFSET 0 and absolute position channels: both readings of the root (offset
-                // plus channels, or channels alone) then agree.
-                let _ = write!(self.text, "ROOT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
-                push_vec(self.text, &Vector3::zeros(), self.scale);
-                let _ = writeln!(
-                    self.text,
-                    "\n{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
-                );
+    /// Writes node `root` and everything below it, depth-first, children in order. Iterative:
+    /// a chain thousands of joints deep must not overflow the stack of the thread writing it.
+    fn emit(&mut self, root: usize) {
+        // (node, depth, whether it is to be closed: its children are written)
+        let mut todo = vec![(root, 0usize, false)];
+        while let Some((i, depth, close)) = todo.pop() {
+            let pad = "  ".repeat(depth.min(MAX_INDENT));
+            if close {
+                let _ = writeln!(self.text, "{pad}}}");
+                continue;
             }
-            NodeKind::Joint(_) => {
-                let _ = write!(self.text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
-                push_vec(self.text, &self.offset_from_parent(i), self.scale);
-                let channels = self.order[i].channels();
-                if self.sliding[i] {
-                    let _ = writeln!(self.text, "\n{pad}  CHANNELS 6 Xposition Yposition Zposition {channels}");
-                } else {
-                    let _ = writeln!(self.text, "\n{pad}  CHANNELS 3 {channels}");
+            let n = &self.nodes[i];
+            match n.kind {
+                NodeKind::Root => {
+                    // OFFSET 0 and absolute position channels: both readings of the root (offset
+                    // plus channels, or channels alone) then agree.
+                    let _ = write!(self.text, "ROOT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                    push_vec(self.text, &Vector3::zeros(), self.scale);
+                    let _ = writeln!(
+                        self.text,
+                        "\n{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+                    );
+                }
+                NodeKind::Joint(_) => {
+                    let _ = write!(self.text, "{pad}JOINT {}\n{pad}{{\n{pad}  OFFSET ", n.name);
+                    push_vec(self.text, &self.offset_from_parent(i), self.scale);
+                    let channels = self.order[i].channels();
+                    if self.sliding[i] {
+                        let _ = writeln!(self.text, "\n{pad}  CHANNELS 6 Xposition Yposition Zposition {channels}");
+                    } else {
+                        let _ = writeln!(self.text, "\n{pad}  CHANNELS 3 {channels}");
+                    }
+                }
+                NodeKind::End(_) => {
+                    let _ = write!(self.text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
+                    push_vec(self.text, &self.offset_from_parent(i), self.scale);
+                    let _ = writeln!(self.text, "\n{pad}}}");
+                    continue;
                 }
             }
-            NodeKind::End(_) => {
-                let _ = write!(self.text, "{pad}End Site\n{pad}{{\n{pad}  OFFSET ");
-                push_vec(self.text, &self.offset_from_parent(i), self.scale);
-                let _ = writeln!(self.text, "\n{pad}}}");
-                return;
-            }
+            self.channel_nodes.push(i);
+            todo.push((i, depth, true));
+            todo.extend(self.children[i].iter().rev().map(|&c| (c, depth + 1, false)));
         }
-        self.channel_nodes.push(i);
-        let children = self.children;
-        for &c in &children[i] {
-            self.emit(c, depth + 1);
-        }
-        let _ = writeln!(self.text, "{pad}}}");
     }
 }
+
+/// The deepest nesting indented: below it lines keep this indent (BVH readers ignore the
+/// whitespace, and a chain thousands of joints deep would otherwise write gigabytes of it).
+const MAX_INDENT: usize = 64;
 
 fn push_vec(out: &mut String, v: &Vector3<f64>, scale: f64) {
     let _ = write!(out, "{:.9} {:.9} {:.9}", v.x * scale, v.y * scale, v.z * scale);
@@ -206,7 +217,7 @@ pub fn write(sk: &Skeleton, rig: &Rig, units: BvhUnits, out: &mut dyn std::io::W
         text: &mut text,
         channel_nodes: Vec::new(),
     };
-    h.emit(0, 0);
+    h.emit(0);
     let channel_nodes = h.channel_nodes;
     let _ = write!(text, "MOTION\nFrames: {}\nFrame Time: {}\n", sk.frame_count, frame_time_text(1.0 / sk.frame_rate));
     check_hierarchy(&text, 1.0 / sk.frame_rate)?;
@@ -336,6 +347,55 @@ fn frame_time_text(seconds: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A chain 20 000 joints deep (a user's BVH nested so) is written on a thread of 256 KiB
+    /// of stack: each joint opened and closed once, in order, its indent capped.
+    #[test]
+    fn a_deep_chain_is_written_without_recursion() {
+        let depth = 20_000;
+        let node = |i: usize, kind: NodeKind| RigNode {
+            name: format!("j{i}"),
+            kind,
+            parent: i.checked_sub(1),
+            segment: i,
+            rest: nalgebra::Isometry3::translation(0.0, i as f64, 0.0),
+            length: 1.0,
+        };
+        let mut nodes: Vec<RigNode> =
+            (0..depth).map(|i| node(i, if i == 0 { NodeKind::Root } else { NodeKind::Joint(i - 1) })).collect();
+        nodes.push(node(depth, NodeKind::End(0)));
+        let children: Vec<Vec<usize>> = (0..=depth).map(|i| if i < depth { vec![i + 1] } else { Vec::new() }).collect();
+        let text = std::thread::Builder::new()
+            .stack_size(256 * 1024)
+            .spawn(move || {
+                let (sliding, order) = (vec![false; depth + 1], vec![EulerOrder::ZXY; depth + 1]);
+                let mut text = String::new();
+                let mut h = Hierarchy {
+                    nodes: &nodes,
+                    sliding: &sliding,
+                    children: &children,
+                    order: &order,
+                    scale: 100.0,
+                    text: &mut text,
+                    channel_nodes: Vec::new(),
+                };
+                h.emit(0);
+                assert_eq!(h.channel_nodes, (0..depth).collect::<Vec<_>>());
+                text
+            })
+            .expect("a thread")
+            .join()
+            .expect("written");
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.iter().filter(|l| l.trim_start().starts_with("JOINT j")).count(), depth - 1);
+        assert_eq!(lines.iter().filter(|l| l.trim() == "{").count(), depth + 1);
+        assert_eq!(lines.iter().filter(|l| l.trim() == "}").count(), depth + 1);
+        assert_eq!(lines[lines.len() - 1], "}");
+        assert!(lines.iter().all(|l| l.len() - l.trim_start().len() <= 2 * MAX_INDENT + 2));
+        let j5 = lines.iter().position(|l| l.trim() == "JOINT j5").expect("j5");
+        assert_eq!(lines[j5], format!("{}JOINT j5", "  ".repeat(5)));
+        assert_eq!(lines[j5 + 2].trim(), "OFFSET 0.000000000 100.000000000 0.000000000");
+    }
 
     #[test]
     fn frame_times_keep_nine_significant_digits() {

@@ -186,14 +186,26 @@ fn joints_into(sk: &Skeleton) -> Vec<Option<usize>> {
 
 /// The world pose of segment `seg` at `frame`, by forward kinematics along its joints from
 /// the root (the same products, in the same order, as [`Skeleton::segment_poses`]).
+/// Iterative: a chain thousands of joints deep must not overflow the stack of the thread
+/// writing it.
 fn segment_pose(sk: &Skeleton, into: &[Option<usize>], seg: usize, frame: usize) -> Option<Isometry3<f64>> {
-    match into[seg] {
-        None => sk.root_poses[frame],
-        Some(j) => {
-            let joint = &sk.joints[j];
-            Some(segment_pose(sk, into, joint.parent, frame)? * joint.relative_pose(frame))
+    // The joints up to the root, the nearest first: the first 32 in place, any beyond on the heap.
+    let (mut near, mut n, mut far) = ([0usize; 32], 0, Vec::new());
+    let mut s = seg;
+    while let Some(j) = into[s] {
+        if n < near.len() {
+            near[n] = j;
+            n += 1;
+        } else {
+            far.push(j);
         }
+        s = sk.joints[j].parent;
     }
+    let mut pose = sk.root_poses[frame]?;
+    for &j in far.iter().rev().chain(near[..n].iter().rev()) {
+        pose *= sk.joints[j].relative_pose(frame);
+    }
+    Some(pose)
 }
 
 /// Joint `j`'s world position at `frame` (`None` where the frame is unsolved).
@@ -552,4 +564,61 @@ pub fn read(path: &Path) -> Result<Report> {
         ));
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::SolvedJoint;
+    use crate::topology::Topology;
+    use nalgebra::UnitQuaternion;
+
+    /// A chain 20 000 joints deep (a user's BVH nested so): its last segment's pose is found on
+    /// a thread of 256 KiB of stack, and it is the one `Skeleton::segment_poses` gives.
+    #[test]
+    fn a_deep_chain_is_posed_without_recursion() {
+        let depth = 20_000;
+        let turn = UnitQuaternion::from_euler_angles(1e-4, 2e-4, -3e-4);
+        let joints: Vec<SolvedJoint> = (0..depth)
+            .map(|j| SolvedJoint {
+                name: format!("j{j}"),
+                parent: j,
+                child: j + 1,
+                chain: "c".into(),
+                kind: JointKind::Fixed { rotation: turn },
+                center_in_parent: Vector3::new(0.0, 0.01, 0.0),
+                center_in_child: Vector3::zeros(),
+                residual_rms_m: 0.0,
+                relative_rotations: Vec::new(),
+                relative_translations: Vec::new(),
+                hinge_angles: Vec::new(),
+                type_choice: None,
+            })
+            .collect();
+        let topology = Topology { segments: (0..=depth).map(|s| format!("s{s}")).collect(), ..Default::default() };
+        let sk = Skeleton {
+            topology,
+            frame_rate: 30.0,
+            frame_count: 1,
+            reference_frame: 0,
+            joints,
+            ends: Vec::new(),
+            root_poses: vec![Some(Isometry3::translation(1.0, 2.0, 3.0))],
+            segment_fit: Vec::new(),
+            warnings: Vec::new(),
+            notes: Vec::new(),
+            roles: Default::default(),
+            characters: Vec::new(),
+            source_names: Default::default(),
+            diagnostics: Default::default(),
+        };
+        let expected = sk.segment_poses(0).expect("solved")[depth];
+        let got = std::thread::Builder::new()
+            .stack_size(256 * 1024)
+            .spawn(move || segment_pose(&sk, &joints_into(&sk), depth, 0))
+            .expect("a thread")
+            .join()
+            .expect("posed");
+        assert_eq!(got, Some(expected));
+    }
 }
