@@ -108,7 +108,7 @@ fn run_solve(a: SolveArgs, quiet: bool) -> Result<String> {
 /// Runs `work` on a pool of `jobs` threads, or on rayon's default pool (one thread a core).
 fn with_threads<T: Send>(jobs: Option<u16>, work: impl FnOnce() -> Result<T> + Send) -> Result<T> {
     match jobs {
-        None => work(),
+        None => crate::on_pool(work),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n as usize)
             .build()

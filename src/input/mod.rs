@@ -122,6 +122,11 @@ pub struct Input {
 /// solved with: a BVH's own hierarchy under `auto`, any topology cut to the segments the
 /// input has (with a note).
 pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<Input> {
+    crate::on_pool(|| read_input_here(path, opts))
+}
+
+/// [`read_input`] on the thread it is called on.
+fn read_input_here(path: &Path, opts: &ReadOptions) -> Result<Input> {
     let kind = InputKind::of(path)?;
     let arg = opts.topology.as_deref().unwrap_or(kind.default_topology());
     if arg == "auto" && kind != InputKind::Bvh {

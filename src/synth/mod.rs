@@ -158,8 +158,10 @@ fn unsolved_warning(unsolved: &[usize]) -> Option<Warning> {
 
 /// Solves the skeleton of `topo` from `capture`.
 pub fn solve(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Result<Skeleton> {
-    capture.validate()?;
-    solve_valid(capture, topo, opts)
+    crate::on_pool(|| {
+        capture.validate()?;
+        solve_valid(capture, topo, opts)
+    })
 }
 
 /// [`solve`] of a capture already validated.

@@ -465,6 +465,11 @@ enum Shape {
 
 /// Builds segment poses from `points` (metres, Y up) with per-label `roles`, on `topo`.
 pub fn to_capture(points: &Points, roles: &[Option<PointRole>], topo: &Topology) -> Result<PointCapture> {
+    crate::on_pool(|| to_capture_here(points, roles, topo))
+}
+
+/// [`to_capture`] on the thread it is called on.
+fn to_capture_here(points: &Points, roles: &[Option<PointRole>], topo: &Topology) -> Result<PointCapture> {
     let path = points.source.as_path();
     let nf = points.frames;
     let np = points.labels.len();
