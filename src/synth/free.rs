@@ -181,8 +181,15 @@ pub(super) fn solve(
     let mut warnings: Vec<Warning> = Vec::new();
     // Per free joint: the child's pose in the parent's frame, every frame.
     let mut relative: FxHashMap<usize, Vec<Isometry3<f64>>> = FxHashMap::default();
-    // Per segment, its world pose in every frame once its part is placed.
+    // Per segment that a free joint hangs from, its world pose in every frame once its part is
+    // placed (the child part is placed in it).
     let mut world: Vec<Vec<Isometry3<f64>>> = vec![Vec::new(); ns];
+    let mut carries = vec![false; ns];
+    for p in &parts {
+        if let Some(j) = p.joint {
+            carries[topo.joints[j].parent] = true;
+        }
+    }
     for (k, part) in parts.iter().enumerate() {
         let root_name = &topo.segments[part.root];
         // The frames of the part's own solve, before any was filled.
@@ -223,14 +230,35 @@ pub(super) fn solve(
             sk.warnings.retain(|w| w.kind != WarningKind::Unsolved);
             warnings.append(&mut sk.warnings);
             sk.root_poses = root.clone();
+            // The world poses of its segments that carry a free joint, by the products of
+            // `Skeleton::segment_poses` taken only along the joints that lead to them.
             let part_segment: Vec<usize> = sk.topology.segments.iter().map(|n| segment_index[n.as_str()]).collect();
-            for &full in &part_segment {
-                world[full] = Vec::with_capacity(nf);
+            let wanted: Vec<usize> = (0..part_segment.len()).filter(|&s| carries[part_segment[s]]).collect();
+            let mut on_way = vec![false; part_segment.len()];
+            for &w in &wanted {
+                let mut at = w;
+                while !on_way[at] {
+                    on_way[at] = true;
+                    match sk.topology.parent_joint[at] {
+                        Some(j) => at = sk.topology.joints[j].parent,
+                        None => break,
+                    }
+                }
             }
-            for f in 0..nf {
-                let poses = sk.segment_poses(f).expect("every frame has a root pose");
-                for (s, &full) in part_segment.iter().enumerate() {
-                    world[full].push(poses[s]);
+            let way: Vec<&SolvedJoint> = sk.joints.iter().filter(|j| on_way[j.child]).collect();
+            for &w in &wanted {
+                world[part_segment[w]] = Vec::with_capacity(nf);
+            }
+            if !wanted.is_empty() {
+                let mut poses = vec![Isometry3::identity(); part_segment.len()];
+                for f in 0..nf {
+                    poses[0] = root[f].expect("every frame has a root pose");
+                    for j in &way {
+                        poses[j.child] = poses[j.parent] * j.relative_pose(f);
+                    }
+                    for &w in &wanted {
+                        world[part_segment[w]].push(poses[w]);
+                    }
                 }
             }
         } else {

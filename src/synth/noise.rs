@@ -76,17 +76,13 @@ fn estimate_parts(poses: Track, translation: bool, rotation: bool) -> (f64, f64)
             let t = a.translation.vector - 4.0 * b.translation.vector + 6.0 * c.translation.vector
                 - 4.0 * d.translation.vector
                 + e.translation.vector;
-            for v in t.iter() {
-                dt.push(v.abs().to_bits());
-            }
+            dt.extend_from_slice(&[t.x.abs().to_bits(), t.y.abs().to_bits(), t.z.abs().to_bits()]);
         }
         if rotation {
             let to_c = c.rotation.inverse();
             let rel = |x: &Isometry3<f64>| -> Vector3<f64> { super::frames::log_rotation(&(x.rotation * to_c)) };
             let r = rel(a) - 4.0 * rel(b) - 4.0 * rel(d) + rel(e);
-            for v in r.iter() {
-                dr.push(v.abs().to_bits());
-            }
+            dr.extend_from_slice(&[r.x.abs().to_bits(), r.y.abs().to_bits(), r.z.abs().to_bits()]);
         }
     }
     if windows < 8 {
