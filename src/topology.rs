@@ -250,24 +250,35 @@ impl Topology {
             moved_by[c] = Some(i);
             ends_of.push((p, c));
         }
-        // Walk the tree from the root: parents before children.
-        let mut hanging: Vec<Vec<usize>> = vec![Vec::new(); moved_by.len()];
-        for (i, &(p, _)) in ends_of.iter().enumerate() {
-            hanging[p].push(i);
+        // Walk the tree from the root: parents before children. Each number's specs, in spec
+        // order, as one list cut at `first` (no list per segment).
+        let n = moved_by.len();
+        let mut first = vec![0usize; n + 1];
+        for &(p, _) in &ends_of {
+            first[p + 1] += 1;
         }
-        let mut segments = vec![root.to_owned()];
-        // Per number, the segment's place in `segments`.
-        let mut place = vec![usize::MAX; moved_by.len()];
+        for k in 0..n {
+            first[k + 1] += first[k];
+        }
+        let mut hanging = vec![0usize; specs.len()];
+        let mut next = first.clone();
+        for (i, &(p, _)) in ends_of.iter().enumerate() {
+            hanging[next[p]] = i;
+            next[p] += 1;
+        }
+        // Per number, the segment's place in the walk; the specs in walk order (`order[k]`
+        // moves segment k + 1).
+        let mut place = vec![usize::MAX; n];
         place[0] = 0;
         let mut walked = vec![0usize];
-        let mut order: Vec<usize> = Vec::new();
+        let mut order: Vec<usize> = Vec::with_capacity(specs.len());
         let mut k = 0;
         while k < walked.len() {
-            for &i in &hanging[walked[k]] {
+            let at = walked[k];
+            for &i in &hanging[first[at]..first[at + 1]] {
                 order.push(i);
                 let c = ends_of[i].1;
-                place[c] = segments.len();
-                segments.push(specs[i].child.clone());
+                place[c] = order.len();
                 walked.push(c);
             }
             k += 1;
@@ -287,29 +298,17 @@ impl Topology {
                 ),
             ));
         }
-        let index = |name: &str| id.get(name).map(|&n| place[n]).filter(|&p| p != usize::MAX);
-        let joints: Vec<TopoJoint> = order
-            .iter()
-            .map(|&i| {
-                let s = &specs[i];
-                TopoJoint {
-                    name: s.name.clone(),
-                    kind: s.kind,
-                    parent: place[ends_of[i].0],
-                    child: place[ends_of[i].1],
-                    chain: s.chain.clone(),
-                }
-            })
-            .collect();
-        let mut parent_joint = vec![None; segments.len()];
-        let mut child_joints = vec![Vec::new(); segments.len()];
-        for (j, joint) in joints.iter().enumerate() {
-            parent_joint[joint.child] = Some(j);
-            child_joints[joint.parent].push(j);
+        let ns = order.len() + 1;
+        let ends_at: Vec<(usize, usize)> = order.iter().map(|&i| (place[ends_of[i].0], place[ends_of[i].1])).collect();
+        let mut parent_joint = vec![None; ns];
+        let mut child_joints = vec![Vec::new(); ns];
+        for (j, &(p, c)) in ends_at.iter().enumerate() {
+            parent_joint[c] = Some(j);
+            child_joints[p].push(j);
         }
-        let mut end_points = vec![Vector3::zeros(); segments.len()];
+        let mut end_points = vec![Vector3::zeros(); ns];
         for (seg, p) in ends {
-            let Some(i) = index(&seg) else {
+            let Some(i) = id.get(seg.as_str()).map(|&n| place[n]).filter(|&p| p != usize::MAX) else {
                 return Err(bad(Location::segment(&seg), "has an end point but is not in the tree".into()));
             };
             if !child_joints[i].is_empty() {
@@ -320,6 +319,20 @@ impl Topology {
             }
             end_points[i] = p;
         }
+        // The names move from the specs into the topology (the lookups by name are done).
+        drop((id, names));
+        let mut specs = specs;
+        let mut segments = Vec::with_capacity(ns);
+        segments.push(root.to_owned());
+        segments.extend(order.iter().map(|&i| std::mem::take(&mut specs[i].child)));
+        let joints: Vec<TopoJoint> = order
+            .iter()
+            .zip(&ends_at)
+            .map(|(&i, &(parent, child))| {
+                let s = &mut specs[i];
+                TopoJoint { name: std::mem::take(&mut s.name), kind: s.kind, parent, child, chain: s.chain.take() }
+            })
+            .collect();
         let mut chains = Vec::new();
         for (leaf, _) in segments.iter().enumerate().filter(|(i, _)| child_joints[*i].is_empty() && *i != 0) {
             let mut path_joints = Vec::new();
