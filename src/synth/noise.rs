@@ -131,10 +131,20 @@ pub fn jumps(poses: Track, wanted: &[bool]) -> Vec<bool> {
     let scale_t = median(&mut ts).max(1e-4);
     let scale_r = median(&mut rs).max(1e-3);
     let e = |f: usize| dev(f).map(|(t, r)| (t / scale_t).max(r / scale_r));
+    // The last three frames' figures: consecutive wanted frames share two of their three.
+    let mut known = [(usize::MAX, None); 3];
+    let mut at = |f: usize| match known.iter().find(|k| k.0 == f) {
+        Some(k) => k.1,
+        None => {
+            let v = e(f);
+            known = [known[1], known[2], (f, v)];
+            v
+        }
+    };
     for f in (1..n.saturating_sub(1)).filter(|&f| wanted[f]) {
-        let Some(here) = e(f) else { continue };
-        let before = e(f - 1).unwrap_or(0.0);
-        let after = e(f + 1).unwrap_or(0.0);
+        let Some(here) = at(f) else { continue };
+        let before = at(f - 1).unwrap_or(0.0);
+        let after = at(f + 1).unwrap_or(0.0);
         out[f] = here > 10.0 && here > 1.5 * before.max(after);
     }
     out
