@@ -176,22 +176,28 @@ pub fn classify(relative: &[UnitQuaternion<f64>], tolerance_deg: f64) -> (JointT
 /// and better). Each turn from the mean is taken as in `classify`, and the off-axis RMS, the
 /// turn left by the best hinge, is 2·√((tr S − λ_max(S))/n) of the turns' scatter S = Σ v·vᵀ.
 /// `None` for a joint that is not rigid, or has no frames.
-fn rigid_figures(relative: impl Iterator<Item = UnitQuaternion<f64>> + Clone) -> Option<RigidFigures> {
-    // One pass: every turn near the first, summed as `mean_rotation` sums them.
-    let mut turns = relative.clone();
+fn rigid_figures(relative: impl Iterator<Item = UnitQuaternion<f64>>) -> Option<RigidFigures> {
+    // One pass: every turn near the first, summed as `mean_rotation` sums them, and kept for
+    // the second.
+    let mut turns = relative;
     let first = turns.next()?;
     let (to_first, f) = (first.inverse(), *first.quaternion());
     let mut sum = f;
+    // Room for a short capture's frames at once (a long one's grows, and one that turns
+    // early takes no more than this).
+    let mut kept = Vec::with_capacity(turns.size_hint().1.unwrap_or(0).min(1023) + 1);
+    kept.push(first);
     for q in turns {
         if (to_first * q).imag().norm() >= 0.5 * RIGID_RAD {
             return None;
         }
+        kept.push(q);
         let q = *q.quaternion();
         sum += if q.dot(&f) < 0.0 { -q } else { q };
     }
     let mean = nalgebra::Unit::try_new(sum, 1e-12).unwrap_or_else(UnitQuaternion::identity).inverse();
     let (mut angle2, mut scatter, mut n) = (0.0, Matrix3::zeros(), 0usize);
-    for q in relative {
+    for q in kept {
         let d = (q * mean).into_inner();
         let (w, v) = if d.w < 0.0 { (-d.w, -d.imag()) } else { (d.w, d.imag()) };
         let angle = super::frames::double_half_angle(v.norm_squared(), w);
