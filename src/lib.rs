@@ -42,7 +42,7 @@ pub use topology::{JointType, Topology};
 /// caller's, `--jobs`), else handed to the global pool once, the caller waiting. Each parallel
 /// loop started outside a pool is handed over and waited for on its own, a sleep and a wake of
 /// two threads (tens of microseconds on a virtual machine): a BVH rig of 160 joints starts
-/// dozens of them per solve (a 25-frame face rig took 4.7 ms to read and solve, 3.0 ms now).
+/// dozens of them per solve (a 25-frame face rig took 4.7 ms to read and solve, 2.8–3.1 ms now).
 pub fn on_pool<T: Send>(work: impl FnOnce() -> T + Send) -> T {
     if rayon::current_thread_index().is_some() { work() } else { rayon::scope(|_| work()) }
 }

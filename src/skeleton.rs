@@ -301,6 +301,45 @@ impl Skeleton {
         if n == 0 { (0.0, 0.0) } else { ((pos2 / n as f64).sqrt(), (rot2 / n as f64).sqrt()) }
     }
 
+    /// The world poses of the segments `wanted` in every frame (`None` where the frame is
+    /// unsolved): the products of [`segment_poses`](Self::segment_poses), taken only along the
+    /// joints that lead to them. Reads the joints alone (a tree: one segment more than joints).
+    pub fn poses_of(&self, wanted: &[usize]) -> Vec<Vec<Option<Isometry3<f64>>>> {
+        let ns = self.joints.len() + 1;
+        let mut into = vec![None; ns];
+        for (j, joint) in self.joints.iter().enumerate() {
+            into[joint.child] = Some(j);
+        }
+        let mut on_way = vec![false; ns];
+        for &w in wanted {
+            let mut at = w;
+            while !on_way[at] {
+                on_way[at] = true;
+                match into[at] {
+                    Some(j) => at = self.joints[j].parent,
+                    None => break,
+                }
+            }
+        }
+        let way: Vec<&SolvedJoint> = self.joints.iter().filter(|j| on_way[j.child]).collect();
+        let mut out: Vec<Vec<Option<Isometry3<f64>>>> =
+            wanted.iter().map(|_| Vec::with_capacity(self.frame_count)).collect();
+        let mut poses = vec![Isometry3::identity(); ns];
+        for f in 0..self.frame_count {
+            let root = self.root_poses[f];
+            if let Some(root) = root {
+                poses[0] = root;
+                for j in &way {
+                    poses[j.child] = poses[j.parent] * j.relative_pose(f);
+                }
+            }
+            for (o, &w) in out.iter_mut().zip(wanted) {
+                o.push(root.map(|_| poses[w]));
+            }
+        }
+        out
+    }
+
     /// World poses of every segment at `frame` (topology order), by forward kinematics from the
     /// root pose and the joints' relative rotations; `None` where the frame is unsolved.
     pub fn segment_poses(&self, frame: usize) -> Option<Vec<Isometry3<f64>>> {
@@ -345,4 +384,30 @@ pub fn wrap_angle(a: f64) -> f64 {
     let t = std::f64::consts::TAU;
     let w = a - t * (a / t).round();
     if w <= -std::f64::consts::PI { w + t } else { w }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::generate::{GenerateOptions, generate};
+    use crate::topology::Topology;
+
+    /// `poses_of` gives the very poses `segment_poses` does, frame by frame, for any segments
+    /// (the root, one deep in a chain, two of one chain), and `None` where a frame is unsolved.
+    #[test]
+    fn poses_of_some_segments_are_those_of_all() {
+        let topo = Topology::human();
+        let mut sk = generate(&topo, &GenerateOptions { frames: 20, ..Default::default() }).truth;
+        sk.root_poses[7] = None;
+        let last = topo.segments.len() - 1;
+        let wanted = [last, 0, topo.joints[topo.parent_joint[last].unwrap()].parent];
+        let got = sk.poses_of(&wanted);
+        assert_eq!(got.len(), wanted.len());
+        for f in 0..sk.frame_count {
+            let all = sk.segment_poses(f);
+            for (k, &w) in wanted.iter().enumerate() {
+                assert_eq!(got[k][f], all.as_ref().map(|a| a[w]), "segment {w}, frame {f}");
+            }
+        }
+        assert!(got.iter().all(|p| p[7].is_none()));
+    }
 }

@@ -230,36 +230,11 @@ pub(super) fn solve(
             sk.warnings.retain(|w| w.kind != WarningKind::Unsolved);
             warnings.append(&mut sk.warnings);
             sk.root_poses = root.clone();
-            // The world poses of its segments that carry a free joint, by the products of
-            // `Skeleton::segment_poses` taken only along the joints that lead to them.
+            // The world poses of its segments that carry a free joint.
             let part_segment: Vec<usize> = sk.topology.segments.iter().map(|n| segment_index[n.as_str()]).collect();
             let wanted: Vec<usize> = (0..part_segment.len()).filter(|&s| carries[part_segment[s]]).collect();
-            let mut on_way = vec![false; part_segment.len()];
-            for &w in &wanted {
-                let mut at = w;
-                while !on_way[at] {
-                    on_way[at] = true;
-                    match sk.topology.parent_joint[at] {
-                        Some(j) => at = sk.topology.joints[j].parent,
-                        None => break,
-                    }
-                }
-            }
-            let way: Vec<&SolvedJoint> = sk.joints.iter().filter(|j| on_way[j.child]).collect();
-            for &w in &wanted {
-                world[part_segment[w]] = Vec::with_capacity(nf);
-            }
-            if !wanted.is_empty() {
-                let mut poses = vec![Isometry3::identity(); part_segment.len()];
-                for f in 0..nf {
-                    poses[0] = root[f].expect("every frame has a root pose");
-                    for j in &way {
-                        poses[j.child] = poses[j.parent] * j.relative_pose(f);
-                    }
-                    for &w in &wanted {
-                        world[part_segment[w]].push(poses[w]);
-                    }
-                }
+            for (&w, poses) in wanted.iter().zip(sk.poses_of(&wanted)) {
+                world[part_segment[w]] = poses.into_iter().map(|p| p.expect("every frame has a root pose")).collect();
             }
         } else {
             world[part.root] = root.iter().map(|r| r.expect("filled")).collect();

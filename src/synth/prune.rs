@@ -152,8 +152,7 @@ pub fn graft(
     // Their poses come from their parents' alone, and their parents' poses are constant in
     // the nearest kept segment above them (their joints are fixed): each is that segment's
     // pose times a constant offset. The forward kinematics of each frame is taken only over
-    // the kept segments above a left-out one (parents come before children, as in
-    // `Skeleton::segment_poses`, whose poses these are up to rounding).
+    // the kept segments above a left-out one (`Skeleton::poses_of`).
     let mut anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>> = vec![None; full.segments.len()];
     for &s in &left_out {
         let j = full.parent_joint[s].expect("a left-out segment has a parent joint");
@@ -164,37 +163,16 @@ pub fn graft(
             None => (p, rel),
         });
     }
-    let mut needed = vec![false; full.segments.len()];
-    for &s in &left_out {
-        let Some((mut at, _)) = anchor[s] else { continue };
-        while !needed[at] {
-            needed[at] = true;
-            match full.parent_joint[at] {
-                Some(j) => at = full.joints[j].parent,
-                None => break,
-            }
-        }
-    }
     // The kept segments' poses where a left-out one hangs from them, frame by frame; then
     // each left-out segment's figures on its own (its sums in frame order, as ever).
-    let path: Vec<&SolvedJoint> = out.joints.iter().filter(|j| needed[j.child]).collect();
-    let anchors: Vec<usize> = (0..full.segments.len()).filter(|&s| needed[s]).collect();
-    let mut anchor_poses: Vec<Vec<Option<nalgebra::Isometry3<f64>>>> = vec![Vec::new(); full.segments.len()];
-    for &a in &anchors {
-        anchor_poses[a] = Vec::with_capacity(nf);
+    let mut is_anchor = vec![false; full.segments.len()];
+    for &(a, _) in left_out.iter().filter_map(|&s| anchor[s].as_ref()) {
+        is_anchor[a] = true;
     }
-    let mut poses = vec![nalgebra::Isometry3::identity(); full.segments.len()];
-    for f in 0..nf {
-        let root = out.root_poses[f];
-        if let Some(root) = root {
-            poses[0] = root;
-            for j in &path {
-                poses[j.child] = poses[j.parent] * j.relative_pose(f);
-            }
-        }
-        for &a in &anchors {
-            anchor_poses[a].push(root.map(|_| poses[a]));
-        }
+    let anchors: Vec<usize> = (0..full.segments.len()).filter(|&a| is_anchor[a]).collect();
+    let mut anchor_poses: Vec<Vec<Option<nalgebra::Isometry3<f64>>>> = vec![Vec::new(); full.segments.len()];
+    for (&a, poses) in anchors.iter().zip(out.poses_of(&anchors)) {
+        anchor_poses[a] = poses;
     }
     let figures: Vec<(usize, SegmentFit)> = left_out
         .par_iter()
