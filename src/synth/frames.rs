@@ -567,10 +567,20 @@ impl<'a> FrameSolver<'a> {
     /// The weighted residual of segment s against its measured pose `m`: rotation (the log
     /// of model times measured⁻¹), then translation.
     fn residual(&self, s: usize, m: &Isometry3<f64>) -> Vector6<f64> {
+        self.weighted(s, self.offsets(s, m))
+    }
+
+    /// Segment s's model pose off its measured pose `m`, unweighted: the log of model times
+    /// measured⁻¹ (radians), and model less measured position (metres).
+    fn offsets(&self, s: usize, m: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let p = &self.poses[s];
+        (log_rotation(&(p.rotation * m.rotation.inverse())), p.translation.vector - m.translation.vector)
+    }
+
+    /// Segment s's [`offsets`](Self::offsets) weighted by its noise: its residual.
+    fn weighted(&self, s: usize, (rotation, position): (Vector3<f64>, Vector3<f64>)) -> Vector6<f64> {
         let (wr, wt) = self.inv_sigma[s];
-        let rr = log_rotation(&(p.rotation * m.rotation.inverse())) * wr;
-        let rt = (p.translation.vector - m.translation.vector) * wt;
+        let (rr, rt) = (rotation * wr, position * wt);
         Vector6::new(rr.x, rr.y, rr.z, rt.x, rt.y, rt.z)
     }
 
@@ -1169,13 +1179,12 @@ impl<'a> FrameSolver<'a> {
         self.forward(st);
         for (s, m) in meas.iter().enumerate() {
             let m = m.as_ref().expect("every segment measured");
-            let p = &self.poses[s];
-            let off_rotation = log_rotation(&(p.rotation * m.rotation.inverse())).amax();
-            let off_position = (p.translation.vector - m.translation.vector).amax();
-            if off_rotation > EXACT || off_position > EXACT {
+            // The offsets checked are those the residual is made of.
+            let off = self.offsets(s, m);
+            if off.0.amax() > EXACT || off.1.amax() > EXACT {
                 return false;
             }
-            self.resid[s] = self.residual(s, m);
+            self.resid[s] = self.weighted(s, off);
         }
         for q in st.rotations.iter_mut() {
             *q = unit(q);
