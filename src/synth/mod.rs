@@ -706,26 +706,66 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         };
         first_pass(topo, geom, &part, progress.map(|tell| (tell, &solved)))
     };
-    let mut motion = frames::Motion::with_capacity(geom, ns, nf);
     // A few chunks per thread at a time, each appended as soon as its window is done: the
-    // chunks' own copies of the motion never add up to a second copy of the whole.
+    // chunks' own copies of the motion never add up to a second copy of the whole. A capture
+    // of one chunk is that chunk's motion.
     let chunks = nf.div_ceil(FRAME_CHUNK);
-    let window = 4 * rayon::current_num_threads().max(1);
-    for first in (0..chunks).step_by(window) {
-        let parts: Vec<frames::Motion> =
-            (first..(first + window).min(chunks)).into_par_iter().map(first_pass_of).collect();
-        for part in parts {
-            motion.append(&part);
+    let mut motion = if chunks == 1 {
+        first_pass_of(0)
+    } else {
+        let mut motion = frames::Motion::with_capacity(geom, ns, nf);
+        let window = 4 * rayon::current_num_threads().max(1);
+        for first in (0..chunks).step_by(window) {
+            let parts: Vec<frames::Motion> =
+                (first..(first + window).min(chunks)).into_par_iter().map(first_pass_of).collect();
+            for part in parts {
+                motion.append(&part);
+            }
         }
+        motion
+    };
+    second_look(topo, geom, noise, meas, &mut motion);
+    bridge_left_out(topo, geom, noise, meas, &mut motion, frame_step);
+    // Which solved frames observe each joint (a segment at or beyond it is used): from the
+    // leaves in, each joint's frames are its child's used ones and those of the joints beyond
+    // (joints come after the joint into their parent segment).
+    let solved: FrameSet = motion.root.iter().map(Option::is_some).collect();
+    let mut observed: Vec<FrameSet> = vec![FrameSet::new(0); nj];
+    for j in (0..nj).rev() {
+        let child = topo.joints[j].child;
+        let mut seen = FrameSet::new(nf);
+        seen.or(&motion.used[child]);
+        for &k in &topo.child_joints[child] {
+            seen.or(&observed[k]);
+        }
+        seen.and(&solved);
+        observed[j] = seen;
+    }
+    motion.observed = observed;
+    fill_unobserved(&mut motion);
+    motion
+}
+
+/// The second look of [`solve_frames`] over the first pass's `motion`: a used sample far
+/// outside its segment's usual residual is a glitch the joint fits did not see; it is left
+/// out and its frame solved again.
+fn second_look(topo: &Topology, geom: &[JointGeometry], noise: &[Noise], meas: &[Track], motion: &mut frames::Motion) {
+    let nf = motion.root.len();
+    let ns = topo.segments.len();
+    // A sample is left out only where its cost is over 100 (below): where none is (a BVH's
+    // exact frames, most noisy ones), there is nothing to look at again.
+    let over =
+        |s: usize| motion.used[s].frames().any(|f| frames::cost_of(&noise[s], motion.errors[f * ns + s]) > 100.0);
+    if !(0..ns).any(over) {
+        return;
     }
     let mut solver = FrameSolver::new(topo, geom, noise);
     let mut held = first_state(topo, geom, meas);
     let mut st = held.clone();
     let mut frame_meas: Vec<Option<Isometry3<f64>>> = vec![None; ns];
     let mut used = vec![false; ns];
-    // Second look: a used sample far outside its segment's usual residual is a glitch the
-    // joint fits did not see; leave it out and solve that frame again. Judged on the first
-    // pass's residuals (from its errors), also where the frame before was solved again.
+    // Judged on the first pass's residuals (from its errors), also where the frame before
+    // was solved again.
     let typical: Vec<f64> = (0..ns)
         .map(|s| {
             let mut e: Vec<f64> =
@@ -743,11 +783,11 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         }
     };
     let (mut before, mut here, mut after) = (vec![0.0; ns], vec![0.0; ns], vec![0.0; ns]);
-    first_costs(&motion, 0, &mut after);
+    first_costs(motion, 0, &mut after);
     for f in 0..nf {
         std::mem::swap(&mut before, &mut here);
         std::mem::swap(&mut here, &mut after);
-        first_costs(&motion, f + 1, &mut after);
+        first_costs(motion, f + 1, &mut after);
         if motion.root[f].is_none() {
             continue;
         }
@@ -788,26 +828,10 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
                     motion.outlier[s].set(f, true);
                 }
             }
-            store_frame(&mut motion, f, &st, &used);
+            store_frame(motion, f, &st, &used);
         }
     }
-    bridge_left_out(topo, geom, noise, meas, &mut motion, frame_step);
-    // Which solved frames observe each joint (a segment at or beyond it is used), joints in
-    // parallel.
-    let solved: FrameSet = motion.root.iter().map(Option::is_some).collect();
-    motion.observed = (0..nj)
-        .map(|j| {
-            let mut seen = FrameSet::new(nf);
-            for &s in solver.subtree(j) {
-                seen.or(&motion.used[s]);
-            }
-            seen.and(&solved);
-            seen
-        })
-        .collect();
-    fill_unobserved(&mut motion);
     motion.capped_fits += solver.capped_fits;
-    motion
 }
 
 /// The first pass of [`solve_frames`] over the frames of `input`: every frame fitted in turn,
