@@ -391,7 +391,10 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
         }
     }
 
-    // The topology and which BVH joint each of its segments is.
+    // The topology and which BVH joint each of its segments is; for the file's own hierarchy,
+    // its joints' poses too, made while the topology is built.
+    let many = bvh.joints.len() > 1;
+    let mut posed: Vec<Poses> = Vec::new();
     let (topology, joints_of) = match topology {
         None => {
             if !source_names.is_empty() {
@@ -403,7 +406,15 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
                     if more > 0 { format!(" and {more} more") } else { String::new() }
                 ));
             }
-            let t = own_topology(path, bvh, &safe, scale)?;
+            let t = if many {
+                let every: Vec<usize> = (0..bvh.joints.len()).collect();
+                let (t, all) =
+                    rayon::join(|| own_topology(path, bvh, &safe, scale), || posed_joints(bvh, &every, scale, turn));
+                posed = all;
+                t?
+            } else {
+                own_topology(path, bvh, &safe, scale)?
+            };
             // The topology orders segments from the root outwards, breadth first; a single
             // body's End Site segment is the root's frame carried to the End Site.
             // The sanitized names are unique: each segment is the one joint of its name.
@@ -462,26 +473,25 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
         notes.push(format!("BVH joints: {}", mapping.join(", ")));
     }
 
-    let mut tracks: Vec<SegmentTrack> = topology
-        .segments
-        .iter()
-        .map(|s| SegmentTrack { name: s.clone(), poses: Poses::with_capacity(bvh.frames) })
-        .collect();
-    let turn_iso = Isometry3::from_parts(Translation3::identity(), turn);
-    // A file kept as it stands (most are Y-up) is not turned at all: the same poses, without a
-    // product per joint and frame (a rig of 160 joints has 11 times the tracks of a mapped one).
-    let turned = turn != UnitQuaternion::identity();
-    for f in 0..bvh.frames {
-        let world = bvh.world(f);
-        for (k, (t, &j)) in tracks.iter_mut().zip(&joints_of).enumerate() {
-            let mut w = world[j];
-            if bvh.joints.len() == 1 && k == 1 {
-                w *= Translation3::from(bvh.joints[0].end_site.unwrap_or_else(Vector3::zeros));
-            }
-            let scaled = Isometry3::from_parts(Translation3::from(w.translation.vector * scale), w.rotation);
-            t.poses.push(Some(if turned { turn_iso * scaled } else { scaled }));
+    // The own hierarchy's segments are its joints, each once: their poses move over (a joint's
+    // last segment takes them, any before it a copy).
+    let poses: Vec<Poses> = if posed.is_empty() {
+        posed_joints(bvh, &joints_of, scale, turn)
+    } else {
+        let mut uses = vec![0usize; posed.len()];
+        for &j in &joints_of {
+            uses[j] += 1;
         }
-    }
+        joints_of
+            .iter()
+            .map(|&j| {
+                uses[j] -= 1;
+                if uses[j] == 0 { std::mem::take(&mut posed[j]) } else { posed[j].clone() }
+            })
+            .collect()
+    };
+    let tracks: Vec<SegmentTrack> =
+        topology.segments.iter().zip(poses).map(|(s, poses)| SegmentTrack { name: s.clone(), poses }).collect();
     let auto = topology.source == "auto";
     Ok(BvhRead {
         capture: Capture {
@@ -497,6 +507,29 @@ pub fn read_bvh(path: &Path, bvh: &Bvh, topology: Option<&Topology>, opts: &BvhO
         source_names: if auto { source_names } else { BTreeMap::new() },
         units_m: scale,
     })
+}
+
+/// The world poses of BVH joints `joints` in every frame, at `scale` metres per unit and
+/// turned by `turn`. In a file of one joint, the second is its End Site's (the segment that
+/// its topology gives it).
+fn posed_joints(bvh: &Bvh, joints: &[usize], scale: f64, turn: UnitQuaternion<f64>) -> Vec<Poses> {
+    let mut poses: Vec<Poses> = joints.iter().map(|_| Poses::with_capacity(bvh.frames)).collect();
+    let turn_iso = Isometry3::from_parts(Translation3::identity(), turn);
+    // A file kept as it stands (most are Y-up) is not turned at all: the same poses, without a
+    // product per joint and frame (a rig of 160 joints has 11 times the tracks of a mapped one).
+    let turned = turn != UnitQuaternion::identity();
+    for f in 0..bvh.frames {
+        let world = bvh.world(f);
+        for (k, (p, &j)) in poses.iter_mut().zip(joints).enumerate() {
+            let mut w = world[j];
+            if bvh.joints.len() == 1 && k == 1 {
+                w *= Translation3::from(bvh.joints[0].end_site.unwrap_or_else(Vector3::zeros));
+            }
+            let scaled = Isometry3::from_parts(Translation3::from(w.translation.vector * scale), w.rotation);
+            p.push(Some(if turned { turn_iso * scaled } else { scaled }));
+        }
+    }
+    poses
 }
 
 /// The file's own hierarchy as a topology: every joint a segment, the joint into it named
