@@ -263,28 +263,34 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
     };
     // The joint's own fit is the start of the whole-skeleton refinement; a few hundred frames
     // spread over the capture fix it as well as all of them, at a fraction of the cost. Every
-    // frame is classified against it after, from displacements made one at a time.
-    let spread: Vec<(Vec<usize>, Vec<Isometry3<f64>>)> = topo
+    // frame is classified against it after: where the fit took every frame, from its own
+    // displacements, else from displacements made one at a time. (Whether it took every one.)
+    let spread: Vec<(Vec<usize>, Vec<Isometry3<f64>>, bool)> = topo
         .joints
         .par_iter()
         .map(|tj| {
             let both = (0..nf).filter(|&f| meas[tj.parent].is_measured(f) && meas[tj.child].is_measured(f)).count();
             let every = both.div_ceil(JOINT_FIT_FRAMES).max(1);
-            displacements(tj, &|k| k % every == 0)
+            let (frames, relative) = displacements(tj, &|k| k % every == 0);
+            (frames, relative, every == 1)
         })
         .collect();
     // Joint by joint, outward from the root.
     let mut fits: Vec<joint::JointFit> = Vec::with_capacity(topo.joints.len());
+    // Per joint, whether its frames are to be classified (below), and where its fit took every
+    // frame, its displacements for that.
     let mut classify: Vec<bool> = Vec::with_capacity(topo.joints.len());
-    for ((j, tj), (frames, relative)) in topo.joints.iter().enumerate().zip(spread) {
-        let samples = JointSamples::new(frames, relative);
-        let samples = &samples;
+    let mut kept: Vec<Option<JointSamples>> = Vec::with_capacity(topo.joints.len());
+    for ((j, tj), (frames, relative, every_frame)) in topo.joints.iter().enumerate().zip(spread) {
+        let owned = JointSamples::new(frames, relative);
+        let samples = &owned;
         let need = min_frames(tj.kind);
         if samples.frames.len() < need && opts.frames_at_joints && !samples.frames.is_empty() {
             let fit = joint::at_child_origin(&tj.name, &topo.segments[tj.child], samples, tj.kind);
             warnings.extend(fit.warnings.iter().cloned());
             fits.push(fit);
             classify.push(false);
+            kept.push(None);
             continue;
         }
         if samples.frames.len() < need {
@@ -323,9 +329,15 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         warnings.extend(fit.warnings.iter().cloned());
         fits.push(fit);
         classify.push(true);
+        kept.push(every_frame.then(|| {
+            let JointSamples { frames, relative, .. } = owned;
+            JointSamples::without_matrices(frames, relative)
+        }));
     }
-    fits.par_iter_mut().zip(&topo.joints).zip(classify).for_each(|((fit, tj), classify)| {
-        if classify {
+    fits.par_iter_mut().zip(&topo.joints).zip(classify).zip(kept).for_each(|(((fit, tj), classify), kept)| {
+        if let Some(JointSamples { frames, relative, .. }) = kept {
+            fit.outlier_frames = fit.outliers_among(frames.into_iter().zip(relative));
+        } else if classify {
             let both = (0..nf).filter_map(|f| match (meas[tj.parent].get(f), meas[tj.child].get(f)) {
                 (Some(p), Some(c)) => Some((f, p.inverse() * c)),
                 _ => None,
