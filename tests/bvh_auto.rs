@@ -723,3 +723,45 @@ fn a_prop_with_position_channels_is_a_free_joint() {
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(types(&report(&d.join("again.json"))).contains(&("Ball".into(), "free".into())));
 }
+
+/// A rig whose body stays still while its head turns: the still chain from the root to the
+/// head's parent is left out of the frame fit (solved from the neck down) and put back, with
+/// the root's own poses, on the neck's: every joint follows the input's.
+#[test]
+fn a_still_body_under_a_turning_head_follows_the_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut bvh = String::from(
+        "HIERARCHY\nROOT base\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n \
+         JOINT spine\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  \
+         JOINT neck\n  {\n   OFFSET 0 10 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   \
+         JOINT head\n   {\n    OFFSET 0 5 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n    \
+         End Site\n    {\n     OFFSET 0 5 0\n    }\n   }\n  }\n  \
+         JOINT arm\n  {\n   OFFSET 5 8 0\n   CHANNELS 3 Zrotation Xrotation Yrotation\n   \
+         End Site\n   {\n    OFFSET 10 0 0\n   }\n  }\n }\n}\nMOTION\nFrames: 60\nFrame Time: 0.0333333\n",
+    );
+    for f in 0..60 {
+        let t = f as f64 * 0.1;
+        let head = [20.0 * t.sin(), 15.0 * (1.3 * t).cos(), 10.0 * (2.0 * t).sin()];
+        bvh.push_str(&format!(
+            "12.5 90 -3 10 -5 30 4 7 -2 -3 2 5 {:.6} {:.6} {:.6} 0 0 -40\n",
+            head[0], head[1], head[2]
+        ));
+    }
+    std::fs::write(d.join("still.bvh"), bvh).unwrap();
+    let r =
+        kinsynth(d, &["solve", "still.bvh", "--report", "r.json", "--bvh", "out.bvh", "--bvh-units", "cm", "--quiet"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rep = report(&d.join("r.json"));
+    assert_eq!(
+        types(&rep),
+        [("spine", "fixed"), ("neck", "fixed"), ("arm", "fixed"), ("head", "spherical")]
+            .map(|(n, k)| (n.to_owned(), k.to_owned()))
+    );
+    let errors = common::bvh_motion_errors(&d.join("still.bvh"), 0.01, &d.join("out.bvh"), 0.01);
+    assert_eq!(errors.len(), 5, "{errors:?}");
+    // The output BVH's six decimals of a centimetre and of a degree (over 20 cm) bound it.
+    for (name, e) in &errors {
+        assert!(*e < 1e-6, "{name}: {e} m from the input");
+    }
+}

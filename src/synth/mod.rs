@@ -216,7 +216,8 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
         };
         choices = typed.choices;
         synthesized = typed.topology;
-        if let Some(keep) = prune::moving_part(&synthesized) {
+        let throughout = |s: usize| meas[s].iter().all(|p| p.is_some());
+        if let Some(keep) = prune::moving_part(&synthesized, throughout) {
             let (reduced, _) = synthesized.restricted_to(&keep)?;
             let index: FxHashMap<&str, usize> =
                 synthesized.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();

@@ -3,6 +3,11 @@
 //! does not already pin, and leaving them out keeps a 160-joint rig's solve near the cost of
 //! its moving joints. Solved without them, they are put back as what they are: a constant
 //! pose in their parent.
+//!
+//! So does a still chain at the top: the root and the segments below it that each carry the
+//! rest of the moving part through one fixed joint (a still body's spine under a moving face).
+//! The moving part is then solved from the chain's last segment, and the chain put back as a
+//! constant pose in it.
 
 use super::joint::{self, JointSamples};
 use crate::capture::{Capture, Poses};
@@ -15,8 +20,9 @@ use rayon::prelude::*;
 use rustc_hash::{FxHashMap, FxHashSet};
 
 /// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
-/// it, is fixed. `None` when every segment stays.
-pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
+/// it, is fixed, and but the still chain at the top, of segments measured in every frame
+/// (`throughout`). `None` when every segment stays.
+pub fn moving_part(topo: &Topology, throughout: impl Fn(usize) -> bool) -> Option<Vec<String>> {
     let nj = topo.joints.len();
     // Leaves first: a joint is prunable when it is fixed and so is everything beyond it.
     let mut prunable = vec![false; nj];
@@ -24,11 +30,24 @@ pub fn moving_part(topo: &Topology) -> Option<Vec<String>> {
         let tj = &topo.joints[j];
         prunable[j] = tj.kind == JointType::Fixed && topo.child_joints[tj.child].iter().all(|&k| prunable[k]);
     }
+    // From the root down, while the segment's one joint that stays is fixed.
+    let mut above = vec![false; topo.segments.len()];
+    let mut top = 0;
+    while throughout(top) {
+        let mut staying = topo.child_joints[top].iter().filter(|&&j| !prunable[j]);
+        match (staying.next(), staying.next()) {
+            (Some(&j), None) if topo.joints[j].kind == JointType::Fixed && throughout(topo.joints[j].child) => {
+                above[top] = true;
+                top = topo.joints[j].child;
+            }
+            _ => break,
+        }
+    }
     let keep: Vec<String> = topo
         .segments
         .iter()
         .enumerate()
-        .filter(|&(s, _)| topo.parent_joint[s].is_none_or(|j| !prunable[j]))
+        .filter(|&(s, _)| !above[s] && topo.parent_joint[s].is_none_or(|j| !prunable[j]))
         .map(|(_, n)| n.clone())
         .collect();
     // A skeleton needs a joint to solve; a wholly still one is solved whole.
@@ -154,8 +173,25 @@ pub fn graft(
     // pose times a constant offset. The forward kinematics of each frame is taken only over
     // the kept segments above a left-out one (`Skeleton::poses_of`).
     let mut anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>> = vec![None; full.segments.len()];
+    // The still chain above the moving part's root, if it was left out: each of its segments
+    // is that root's pose times the inverse of the fixed joints down to it, and so are the
+    // root poses.
+    let top = seg_of(&reduced.segments[0]);
+    let mut below = nalgebra::Isometry3::identity();
+    for &j in full.path_to(top).iter().rev() {
+        below = out.joints[j].relative_pose(0) * below;
+        anchor[full.joints[j].parent] = Some((top, below.inverse()));
+    }
+    if let Some((_, offset)) = anchor[0] {
+        for p in out.root_poses.iter_mut().flatten() {
+            *p *= offset;
+        }
+    }
     for &s in &left_out {
-        let j = full.parent_joint[s].expect("a left-out segment has a parent joint");
+        if anchor[s].is_some() {
+            continue;
+        }
+        let j = full.parent_joint[s].expect("a left-out segment below the root has a parent joint");
         let p = full.joints[j].parent;
         let rel = out.joints[j].relative_pose(0);
         anchor[s] = Some(match anchor[p] {
@@ -243,4 +279,32 @@ pub fn graft(
     }
     out.topology = full_topology;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// root -fixed- a -fixed- b -ball- c, and a still leaf x on a.
+    fn topology() -> Topology {
+        let j = |n: &str, k: JointType, p: &str, c: &str| (n.to_owned(), k, p.to_owned(), c.to_owned());
+        let joints = vec![
+            j("ja", JointType::Fixed, "root", "a"),
+            j("jb", JointType::Fixed, "a", "b"),
+            j("jc", JointType::Spherical, "b", "c"),
+            j("jx", JointType::Fixed, "a", "x"),
+        ];
+        Topology::from_parts("test", "root", joints, Vec::new(), std::path::Path::new("test")).unwrap()
+    }
+
+    #[test]
+    fn the_still_leaves_and_the_still_chain_above_are_left_out() {
+        let topo = topology();
+        assert_eq!(moving_part(&topo, |_| true).unwrap(), ["b", "c"]);
+        // A segment of the chain that some frame lacks stays, with the segments below it.
+        let a = topo.segments.iter().position(|s| s == "a").unwrap();
+        assert_eq!(moving_part(&topo, |s| s != a).unwrap(), ["root", "a", "b", "c"]);
+        let root = 0;
+        assert_eq!(moving_part(&topo, |s| s != root).unwrap(), ["root", "a", "b", "c"]);
+    }
 }
