@@ -223,14 +223,14 @@ fn solve_valid(capture: &Capture, topo: &Topology, opts: &SolveOptions) -> Resul
                 synthesized.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
             let kept_noise = reduced.segments.par_iter().map(|n| noise_of(index[n.as_str()])).collect();
             let inner = SolveOptions { synthesize_types: false, noise: Some(kept_noise), ..opts.clone() };
-            // The left-out joints' fits need nothing of the moving part's solution: they take
-            // the other core while it is solved.
+            // The left-out part needs nothing of the moving part's solution: its joints' fits
+            // and where its segments hang take the other core while it is solved.
             let tracks = prune::tracks(&synthesized, capture);
-            let (solved, fitted) = rayon::join(
+            let (solved, left_out) = rayon::join(
                 || solve_valid(capture, &reduced, &inner),
-                || prune::left_out_fits(&synthesized, &reduced, &choices, &tracks, nf),
+                || prune::left_out(&synthesized, &reduced, &choices, &tracks, nf),
             );
-            return prune::graft(solved?, synthesized, fitted, &choices, &tracks);
+            return prune::graft(solved?, synthesized, left_out, &choices, &tracks);
         }
         (&synthesized, (0..meas.len()).into_par_iter().map(noise_of).collect())
     } else {

@@ -17,7 +17,7 @@ use crate::skeleton::{Diagnostics, SegmentFit, Skeleton, SolvedEnd, SolvedJoint,
 use crate::topology::{JointType, Topology};
 use nalgebra::Point3;
 use rayon::prelude::*;
-use rustc_hash::{FxHashMap, FxHashSet};
+use rustc_hash::FxHashMap;
 
 /// The segments that stay in the frame fit: all but those whose joint, and every joint beyond
 /// it, is fixed, and but the still chain at the top, of segments measured in every frame
@@ -61,27 +61,51 @@ pub fn tracks<'a>(full: &Topology, capture: &'a Capture) -> Vec<Option<&'a Poses
     full.segments.iter().map(|n| segment(n).map(|t| &t.poses)).collect()
 }
 
-/// The left-out fixed joints of `full` (those not in `reduced`, its moving part), each fitted
-/// to its measured relative poses over `nf` frames (`tracks` from [`tracks`]), in `full`'s
-/// joint order (`None` for a joint of `reduced`). They need nothing of the moving part's
-/// solution, so they may be fitted while it is solved.
-pub fn left_out_fits(
+/// The left-out part of `full` (all but `reduced`, its moving part), made ready for
+/// [`graft`] while the moving part is solved: it needs nothing of that solution.
+pub struct LeftOut {
+    /// Per joint of `full`, the left-out fixed joint fitted to its measured relative poses
+    /// (`None` for a joint of `reduced`).
+    fitted: Vec<Option<SolvedJoint>>,
+    /// Per joint of `full`, its index in `reduced`, and for those the chain it is reported in.
+    reduced_joint: Vec<Option<usize>>,
+    kept_chain: Vec<Option<String>>,
+    /// Per segment of `reduced`, its index in `full`; per segment of `full`, its index in
+    /// `reduced`.
+    full_segment: Vec<usize>,
+    reduced_segment: Vec<Option<usize>>,
+    ends: Vec<SolvedEnd>,
+    /// The left-out segments, and each one's anchor: the kept segment whose pose, times the
+    /// offset, is its pose.
+    left_out: Vec<usize>,
+    anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>>,
+    /// The kept segments some left-out one hangs from.
+    anchors: Vec<usize>,
+}
+
+/// The [`LeftOut`] part of `full` beside `reduced`, over `nf` frames (`tracks` from
+/// [`tracks`]): its fixed joints fitted side by side, each to its own measured relative
+/// poses, and where each left-out segment hangs.
+pub fn left_out(
     full: &Topology,
     reduced: &Topology,
     choices: &[Option<TypeChoice>],
     tracks: &[Option<&Poses>],
     nf: usize,
-) -> Vec<Option<SolvedJoint>> {
+) -> LeftOut {
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
-    let kept: FxHashSet<&str> = reduced.joints.iter().map(|r| r.name.as_str()).collect();
+    let by_name: FxHashMap<&str, usize> =
+        reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
+    let reduced_joint: Vec<Option<usize>> =
+        full.joints.iter().map(|tj| by_name.get(tj.name.as_str()).copied()).collect();
     let chains = full.chain_names();
-    // The left-out joints fitted side by side, each to its own measured relative poses.
-    full.joints
+    let fitted: Vec<Option<SolvedJoint>> = full
+        .joints
         .par_iter()
         .enumerate()
         .map(|(j, tj)| {
-            if kept.contains(tj.name.as_str()) {
+            if reduced_joint[j].is_some() {
                 return None;
             }
             let (mut frames, mut relative) = (Vec::with_capacity(nf), Vec::with_capacity(nf));
@@ -113,44 +137,99 @@ pub fn left_out_fits(
                 type_choice: choices[j],
             })
         })
-        .collect()
+        .collect();
+    let kept_chain = reduced_joint.iter().zip(&chains).map(|(k, c)| k.map(|_| (*c).to_owned())).collect();
+    let segment_of: FxHashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
+    let full_segment: Vec<usize> = reduced.segments.iter().map(|n| segment_of[n.as_str()]).collect();
+    let mut reduced_segment = vec![None; full.segments.len()];
+    for (k, &s) in full_segment.iter().enumerate() {
+        reduced_segment[s] = Some(k);
+    }
+    let left_out: Vec<usize> = (0..full.segments.len()).filter(|&s| reduced_segment[s].is_none()).collect();
+    // Their poses come from their parents' alone, and their parents' poses are constant in
+    // the nearest kept segment above them (their joints are fixed): each is that segment's
+    // pose times a constant offset.
+    let mut anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>> = vec![None; full.segments.len()];
+    let relative = |j: usize| fitted[j].as_ref().expect("a left-out joint is fitted").relative_pose(0);
+    // The still chain above the moving part's root, if it was left out: each of its segments
+    // is that root's pose times the inverse of the fixed joints down to it.
+    let top = full_segment[0];
+    let mut below = nalgebra::Isometry3::identity();
+    for &j in full.path_to(top).iter().rev() {
+        below = relative(j) * below;
+        anchor[full.joints[j].parent] = Some((top, below.inverse()));
+    }
+    for &s in &left_out {
+        if anchor[s].is_some() {
+            continue;
+        }
+        let j = full.parent_joint[s].expect("a left-out segment below the root has a parent joint");
+        let p = full.joints[j].parent;
+        let rel = relative(j);
+        anchor[s] = Some(match anchor[p] {
+            Some((a, offset)) => (a, offset * rel),
+            None => (p, rel),
+        });
+    }
+    let mut is_anchor = vec![false; full.segments.len()];
+    for &(a, _) in left_out.iter().filter_map(|&s| anchor[s].as_ref()) {
+        is_anchor[a] = true;
+    }
+    let anchors: Vec<usize> = (0..full.segments.len()).filter(|&a| is_anchor[a]).collect();
+    LeftOut {
+        fitted,
+        reduced_joint,
+        kept_chain,
+        full_segment,
+        reduced_segment,
+        ends: SolvedEnd::of_topology(full),
+        left_out,
+        anchor,
+        anchors,
+    }
 }
 
-/// The skeleton of `full` from `sk`, solved for `full` cut to its moving part, and `fitted`,
-/// the left-out fixed joints from [`left_out_fits`]: they are carried by their parents.
-/// `tracks` as from [`tracks`].
+/// The skeleton of `full` from `sk`, solved for `full` cut to its moving part, and `part`,
+/// the left-out part from [`left_out`]: carried by the segments it hangs from (and the root
+/// poses, where the still chain at the top was left out, by the moving part's root). `tracks`
+/// as from [`tracks`].
 pub fn graft(
     mut sk: Skeleton,
     full_topology: Topology,
-    fitted: Vec<Option<SolvedJoint>>,
+    part: LeftOut,
     choices: &[Option<TypeChoice>],
     tracks: &[Option<&Poses>],
 ) -> Result<Skeleton> {
     let full = &full_topology;
     let nf = sk.frame_count;
-    let reduced = std::mem::take(&mut sk.topology);
-    let full_segment: FxHashMap<&str, usize> = full.segments.iter().enumerate().map(|(s, n)| (n.as_str(), s)).collect();
-    let seg_of = |name: &str| full_segment[name];
+    let LeftOut {
+        fitted,
+        reduced_joint,
+        mut kept_chain,
+        full_segment,
+        reduced_segment,
+        ends,
+        left_out,
+        anchor,
+        anchors,
+    } = part;
     // Segment s's measured pose at frame f.
     let pose = |s: usize, f: usize| tracks[s].and_then(|t| t.get(f)).copied();
-    let reduced_joint: FxHashMap<&str, usize> =
-        reduced.joints.iter().enumerate().map(|(k, r)| (r.name.as_str(), k)).collect();
     let mut solved: Vec<Option<SolvedJoint>> = std::mem::take(&mut sk.joints).into_iter().map(Some).collect();
-    let chains = full.chain_names();
     let mut joints = Vec::with_capacity(full.joints.len());
     for ((j, tj), fitted) in full.joints.iter().enumerate().zip(fitted) {
         if let Some(sj) = fitted {
             joints.push(sj);
             continue;
         }
-        let mut sj = solved[reduced_joint[tj.name.as_str()]].take().expect("each joint once");
+        let k = reduced_joint[j].expect("a joint not left out is in the moving part");
+        let mut sj = solved[k].take().expect("each joint once");
         sj.parent = tj.parent;
         sj.child = tj.child;
-        sj.chain = chains[j].to_owned();
+        sj.chain = kept_chain[j].take().expect("each joint once");
         sj.type_choice = choices[j];
         joints.push(sj);
     }
-    let ends = SolvedEnd::of_topology(full);
     let mut out = Skeleton {
         // `full` itself, moved in at the end.
         topology: Topology::default(),
@@ -161,51 +240,16 @@ pub fn graft(
         ..sk
     };
     for (k, f) in sk.segment_fit.into_iter().enumerate() {
-        out.segment_fit[seg_of(&reduced.segments[k])] = f;
-    }
-    // The left-out segments' fit, and their figures for the plot, from the grafted skeleton.
-    let reduced_segment: FxHashMap<&str, usize> =
-        reduced.segments.iter().enumerate().map(|(k, n)| (n.as_str(), k)).collect();
-    let left_out: Vec<usize> =
-        (0..full.segments.len()).filter(|&s| !reduced_segment.contains_key(full.segments[s].as_str())).collect();
-    // Their poses come from their parents' alone, and their parents' poses are constant in
-    // the nearest kept segment above them (their joints are fixed): each is that segment's
-    // pose times a constant offset. The forward kinematics of each frame is taken only over
-    // the kept segments above a left-out one (`Skeleton::poses_of`).
-    let mut anchor: Vec<Option<(usize, nalgebra::Isometry3<f64>)>> = vec![None; full.segments.len()];
-    // The still chain above the moving part's root, if it was left out: each of its segments
-    // is that root's pose times the inverse of the fixed joints down to it, and so are the
-    // root poses.
-    let top = seg_of(&reduced.segments[0]);
-    let mut below = nalgebra::Isometry3::identity();
-    for &j in full.path_to(top).iter().rev() {
-        below = out.joints[j].relative_pose(0) * below;
-        anchor[full.joints[j].parent] = Some((top, below.inverse()));
+        out.segment_fit[full_segment[k]] = f;
     }
     if let Some((_, offset)) = anchor[0] {
         for p in out.root_poses.iter_mut().flatten() {
             *p *= offset;
         }
     }
-    for &s in &left_out {
-        if anchor[s].is_some() {
-            continue;
-        }
-        let j = full.parent_joint[s].expect("a left-out segment below the root has a parent joint");
-        let p = full.joints[j].parent;
-        let rel = out.joints[j].relative_pose(0);
-        anchor[s] = Some(match anchor[p] {
-            Some((a, offset)) => (a, offset * rel),
-            None => (p, rel),
-        });
-    }
-    // The kept segments' poses where a left-out one hangs from them, frame by frame; then
+    // The kept segments' poses where a left-out one hangs from them, frame by frame (the
+    // forward kinematics only over the kept segments above them, `Skeleton::poses_of`); then
     // each left-out segment's figures on its own (its sums in frame order, as ever).
-    let mut is_anchor = vec![false; full.segments.len()];
-    for &(a, _) in left_out.iter().filter_map(|&s| anchor[s].as_ref()) {
-        is_anchor[a] = true;
-    }
-    let anchors: Vec<usize> = (0..full.segments.len()).filter(|&a| is_anchor[a]).collect();
     let mut anchor_poses: Vec<Vec<Option<nalgebra::Isometry3<f64>>>> = vec![Vec::new(); full.segments.len()];
     for (&a, poses) in anchors.iter().zip(out.poses_of(&anchors)) {
         anchor_poses[a] = poses;
@@ -244,8 +288,8 @@ pub fn graft(
         let d = sk.diagnostics;
         let mut g = Diagnostics { frames_per_bin: d.frames_per_bin, ..Default::default() };
         for (j, tj) in full.joints.iter().enumerate() {
-            match reduced_joint.get(tj.name.as_str()) {
-                Some(&k) => {
+            match reduced_joint[j] {
+                Some(k) => {
                     g.joint_residual_m.push(d.joint_residual_m[k].clone());
                     g.off_axis_deg.push(d.off_axis_deg.get(k).cloned().unwrap_or_default());
                 }
@@ -263,9 +307,9 @@ pub fn graft(
                 }
             }
         }
-        for (s, name) in full.segments.iter().enumerate() {
-            match reduced_segment.get(name.as_str()) {
-                Some(&k) => {
+        for s in 0..full.segments.len() {
+            match reduced_segment[s] {
+                Some(k) => {
                     g.outlier.push(d.outlier[k].clone());
                     g.missing.push(d.missing[k].clone());
                 }
