@@ -86,25 +86,28 @@ pub fn synthesize(
             (None, None) => Noise::FLOOR.rotation_rad,
         };
     }
-    // A free joint stays free: its child's pose in the parent is its motion, not a turn.
-    let typed: Vec<Option<(JointType, TypeChoice)>> = (0..topo.joints.len())
-        .into_par_iter()
-        .map(|j| {
-            let tj = &topo.joints[j];
-            if tj.kind == JointType::Free {
-                return None;
-            }
-            let at = |s: usize| Noise { translation_m: 0.0, rotation_rad: rotation_noise[s] };
-            let tolerance = tolerance_deg_given.unwrap_or_else(|| tolerance_deg(at(tj.parent), at(tj.child)));
-            if let Some(figures) = still[j]
-                && let Some(typed) = figures.classify(tolerance)
-            {
-                return Some(typed);
-            }
-            Some(classify(&relative(j).collect::<Vec<_>>(), tolerance))
-        })
-        .collect();
-    let mut topology = topo.clone();
+    // A free joint stays free: its child's pose in the parent is its motion, not a turn. (The
+    // topology's copy, which takes the types, is made beside it.)
+    let typing = || -> Vec<Option<(JointType, TypeChoice)>> {
+        (0..topo.joints.len())
+            .into_par_iter()
+            .map(|j| {
+                let tj = &topo.joints[j];
+                if tj.kind == JointType::Free {
+                    return None;
+                }
+                let at = |s: usize| Noise { translation_m: 0.0, rotation_rad: rotation_noise[s] };
+                let tolerance = tolerance_deg_given.unwrap_or_else(|| tolerance_deg(at(tj.parent), at(tj.child)));
+                if let Some(figures) = still[j]
+                    && let Some(typed) = figures.classify(tolerance)
+                {
+                    return Some(typed);
+                }
+                Some(classify(&relative(j).collect::<Vec<_>>(), tolerance))
+            })
+            .collect()
+    };
+    let (mut topology, typed) = rayon::join(|| topo.clone(), typing);
     let mut choices = Vec::with_capacity(typed.len());
     for (tj, typed) in topology.joints.iter_mut().zip(typed) {
         if let Some((kind, _)) = typed {
