@@ -808,6 +808,9 @@ fn second_look(topo: &Topology, geom: &[JointGeometry], noise: &[Noise], meas: &
         for s in 0..ns {
             used[s] = motion.used[s].get(f);
             let c = here[s];
+            if !(used[s] && c > (25.0 * typical[s]).max(100.0)) {
+                continue;
+            }
             // A glitch is sudden: far above the same segment's cost in a frame next to it.
             let around = |g: Option<usize>, cost: &[f64]| {
                 g.filter(|&g| g < nf && motion.used[s].get(g) && motion.root[g].is_some()).map(|_| cost[s])
@@ -816,8 +819,7 @@ fn second_look(topo: &Topology, geom: &[JointGeometry], noise: &[Noise], meas: &
                 .into_iter()
                 .flatten()
                 .fold(f64::INFINITY, f64::min);
-            let sudden = !calm.is_finite() || c > 5.0 * calm;
-            if used[s] && sudden && c > (25.0 * typical[s]).max(100.0) {
+            if !calm.is_finite() || c > 5.0 * calm {
                 used[s] = false;
                 changed = true;
             }
