@@ -760,8 +760,10 @@ fn a_still_body_under_a_turning_head_follows_the_input() {
     );
     let errors = common::bvh_motion_errors(&d.join("still.bvh"), 0.01, &d.join("out.bvh"), 0.01);
     assert_eq!(errors.len(), 5, "{errors:?}");
-    // The output BVH's six decimals of a centimetre and of a degree (over 20 cm) bound it.
+    // The input is exact; the output BVH's rounding bounds it: six decimals of a degree
+    // (0.5e-6° ≈ 8.7e-9 rad) over at most 30 cm of rig is 2.6e-9 m, its positions' nine
+    // decimals of a centimetre far less.
     for (name, e) in &errors {
-        assert!(*e < 1e-6, "{name}: {e} m from the input");
+        assert!(*e < 1e-8, "{name}: {e} m from the input");
     }
 }

@@ -749,6 +749,7 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
         let mut seen = FrameSet::new(nf);
         seen.or(&motion.used[child]);
         for &k in &topo.child_joints[child] {
+            debug_assert!(k > j, "a joint comes after the joint into its parent segment");
             seen.or(&observed[k]);
         }
         seen.and(&solved);
@@ -759,16 +760,21 @@ pub(crate) fn solve_frames(topo: &Topology, geom: &[JointGeometry], input: &Fram
     motion
 }
 
+/// The least cost (squared residual in units of the noise) of a sample the second look of
+/// [`solve_frames`] leaves out.
+const LEAST_GLITCH_COST: f64 = 100.0;
+
 /// The second look of [`solve_frames`] over the first pass's `motion`: a used sample far
 /// outside its segment's usual residual is a glitch the joint fits did not see; it is left
 /// out and its frame solved again.
 fn second_look(topo: &Topology, geom: &[JointGeometry], noise: &[Noise], meas: &[Track], motion: &mut frames::Motion) {
     let nf = motion.root.len();
     let ns = topo.segments.len();
-    // A sample is left out only where its cost is over 100 (below): where none is (a BVH's
+    // A sample is left out only where its cost is over LEAST_GLITCH_COST: where none is (a BVH's
     // exact frames, most noisy ones), there is nothing to look at again.
-    let over =
-        |s: usize| motion.used[s].frames().any(|f| frames::cost_of(&noise[s], motion.errors[f * ns + s]) > 100.0);
+    let over = |s: usize| {
+        motion.used[s].frames().any(|f| frames::cost_of(&noise[s], motion.errors[f * ns + s]) > LEAST_GLITCH_COST)
+    };
     if !(0..ns).any(over) {
         return;
     }
@@ -808,7 +814,7 @@ fn second_look(topo: &Topology, geom: &[JointGeometry], noise: &[Noise], meas: &
         for s in 0..ns {
             used[s] = motion.used[s].get(f);
             let c = here[s];
-            if !(used[s] && c > (25.0 * typical[s]).max(100.0)) {
+            if !(used[s] && c > (25.0 * typical[s]).max(LEAST_GLITCH_COST)) {
                 continue;
             }
             // A glitch is sudden: far above the same segment's cost in a frame next to it.
